@@ -1,0 +1,41 @@
+"""One pytree mechanism for every parameter/state dataclass in jaxbeam.
+
+``pytree_dataclass`` makes a frozen dataclass whose fields are pytree children, except those listed as
+``static`` (hashable configuration, part of the tree structure). Unflattening bypasses ``__init__`` so that
+validation in ``__post_init__`` runs only when a user builds an object, never when JAX rebuilds one from
+tracers, shapes or sentinels (``jax.tree.map(jnp.shape, formation)`` works).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+
+
+def pytree_dataclass(cls=None, *, static: tuple[str, ...] = ()):
+    def wrap(cls):
+        cls = dataclasses.dataclass(frozen=True)(cls)
+        names = tuple(f.name for f in dataclasses.fields(cls))
+        children = tuple(n for n in names if n not in static)
+        statics = tuple(n for n in names if n in static)
+
+        def flatten_with_keys(obj):
+            kids = tuple((jax.tree_util.GetAttrKey(n), getattr(obj, n)) for n in children)
+            return kids, tuple(getattr(obj, n) for n in statics)
+
+        def flatten(obj):
+            return tuple(getattr(obj, n) for n in children), tuple(getattr(obj, n) for n in statics)
+
+        def unflatten(aux, kids):
+            obj = object.__new__(cls)
+            for n, v in zip(children, kids, strict=True):
+                object.__setattr__(obj, n, v)
+            for n, v in zip(statics, aux, strict=True):
+                object.__setattr__(obj, n, v)
+            return obj
+
+        jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
+        return cls
+
+    return wrap if cls is None else wrap(cls)

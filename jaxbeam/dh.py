@@ -1,0 +1,176 @@
+"""Homogeneous transforms of the formation in Denavit–Hartenberg style (paper eqs 1–16).
+
+A transform is held as a 4×4 nested tuple whose entries are either Python numbers (the structural zeros and
+ones, kept literal so that the compiler sees only the real arithmetic) or arrays that broadcast against each
+other. :func:`compose` and :func:`apply` multiply such transforms and skip literal zeros; :func:`as_matrix`
+gives the ordinary ``(..., 4, 4)`` array for printing and for users who build other chains.
+
+Frames (paper Fig. 1): 0 the world; f the beam frame at its centre M; H_i the hitch of robot i on the beam;
+A_i its axle centre, l3 behind H_i; B_i / C_i its wheel centres at ∓l1 along the axle; K_i / P_i their floor
+contacts. The chain of eqs 9–12 is T_0-Bi = T_0-f · T_f-Hi · T_Hi-Ai · T_Ai-Bi (eq 12 of the paper writes
+T_A1-C2 where T_A2-C2 is meant; here each robot's chain uses its own axle frame).
+"""
+
+from __future__ import annotations
+
+from functools import reduce
+
+import jax
+import jax.numpy as jnp
+
+from jaxbeam.formation import Formation
+
+__all__ = [
+    "Transform",
+    "apply",
+    "as_matrix",
+    "axle_frame",
+    "beam_frame",
+    "compose",
+    "contact_points",
+    "contact_vector",
+    "dh_transform",
+    "hitch_frame",
+    "wheel_frame",
+    "wheel_frames",
+]
+
+Transform = tuple  # 4 rows of 4 entries, each a Python number or an array
+_Entry = float | jax.Array
+
+
+def _is_literal(a, value) -> bool:
+    return isinstance(a, (int, float)) and a == value
+
+
+def _mul(a: _Entry, b: _Entry) -> _Entry:
+    if _is_literal(a, 0) or _is_literal(b, 0):
+        return 0.0
+    if _is_literal(a, 1):
+        return b
+    if _is_literal(b, 1):
+        return a
+    return a * b
+
+
+def _sum(terms) -> _Entry:
+    terms = [t for t in terms if not _is_literal(t, 0)]
+    return reduce(lambda x, y: x + y, terms) if terms else 0.0
+
+
+def compose(a: Transform, b: Transform) -> Transform:
+    """Matrix product ``a @ b`` of two transforms, skipping literal zeros."""
+    return tuple(tuple(_sum(_mul(a[i][k], b[k][j]) for k in range(4)) for j in range(4)) for i in range(4))
+
+
+def apply(t: Transform, p) -> tuple:
+    """Matrix–vector product ``t @ p`` for a homogeneous point ``p`` given as 4 entries."""
+    return tuple(_sum(_mul(t[i][k], p[k]) for k in range(4)) for i in range(4))
+
+
+def as_matrix(t: Transform) -> jax.Array:
+    """The transform as an array of shape ``(..., 4, 4)`` (entries broadcast to a common shape)."""
+    shape = jnp.broadcast_shapes(*(jnp.shape(e) for row in t for e in row))
+    dtype = jnp.result_type(*(e for row in t for e in row))
+    rows = [jnp.stack([jnp.broadcast_to(jnp.asarray(e, dtype), shape) for e in row], -1) for row in t]
+    return jnp.stack(rows, -2)
+
+
+def _rot_z(theta, x, y, z) -> Transform:
+    c, s = jnp.cos(theta), jnp.sin(theta)
+    return ((c, -s, 0.0, x), (s, c, 0.0, y), (0.0, 0.0, 1.0, z), (0.0, 0.0, 0.0, 1.0))
+
+
+def dh_transform(theta, d, a, alpha) -> Transform:
+    """Standard DH link transform Rz(θ)·Tz(d)·Tx(a)·Rx(α), for building other chains.
+
+    Args:
+        theta: joint angle θ about z, rad. d: offset along z, m. a: length along x, m. alpha: twist α about x,
+            rad. Any broadcastable shapes.
+
+    Returns:
+        A transform (use :func:`as_matrix` for the 4×4 array).
+    """
+    ct, st, ca, sa = jnp.cos(theta), jnp.sin(theta), jnp.cos(alpha), jnp.sin(alpha)
+    return (
+        (ct, -st * ca, st * sa, a * ct),
+        (st, ct * ca, -ct * sa, a * st),
+        (0.0, sa, ca, d),
+        (0.0, 0.0, 0.0, 1.0),
+    )
+
+
+def beam_frame(pose, wheel_radius) -> Transform:
+    """T_0-f, eq 1: the beam frame at M in the world; the beam lies at wheel-centre height r.
+
+    Args:
+        pose: (x_M, y_M, φ), shape (3,), metres and rad. wheel_radius: r, metres.
+    """
+    return _rot_z(pose[..., 2], pose[..., 0], pose[..., 1], wheel_radius)
+
+
+def hitch_frame(beta_f, attach) -> Transform:
+    """T_f-Hi, eqs 2–3: hitch frame of robot i, at ``attach`` along the beam, turned by the junction angle β_if."""
+    return _rot_z(beta_f, attach, 0.0, 0.0)
+
+
+def axle_frame(hitch_offset) -> Transform:
+    """T_Hi-Ai, eq 4: the axle centre A_i lies l3 = ``hitch_offset`` behind the hitch H_i."""
+    return ((1.0, 0.0, 0.0, -hitch_offset), (0.0, 1.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+
+
+def wheel_frame(alpha, lateral) -> Transform:
+    """T_Ai-Bi / T_Ai-Ci, eqs 5–8: wheel centre at ``lateral`` (−l1 for B, +l1 for C), turned by α about the axle."""
+    c, s = jnp.cos(alpha), jnp.sin(alpha)
+    return ((s, c, 0.0, 0.0), (0.0, 0.0, 1.0, lateral), (c, -s, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+
+
+def contact_vector(alpha, wheel_radius) -> tuple:
+    """ρ_K / ρ_P, eqs 13–16: the wheel's floor contact in its wheel frame, (−r cos α, r sin α, 0, 1)."""
+    return (-wheel_radius * jnp.cos(alpha), wheel_radius * jnp.sin(alpha), 0.0, 1.0)
+
+
+def _robot_chain(formation: Formation, pose, beta_f, wheel_angles):
+    """The four transforms of eqs 9–12, with entries broadcasting over (robot, wheel) = (n, 2)."""
+    l1 = formation.half_track
+    lateral = jnp.stack([-l1, l1])  # column 0 = wheel B at −l1, column 1 = wheel C at +l1
+    return (
+        beam_frame(pose, formation.wheel_radius),
+        hitch_frame(beta_f[:, None], formation.attach[:, None]),
+        axle_frame(formation.hitch_offset),
+        wheel_frame(wheel_angles, lateral),
+    )
+
+
+def wheel_frames(formation: Formation, pose, beta_f, wheel_angles) -> jax.Array:
+    """T_0-Bi and T_0-Ci (eqs 9–12) for every robot.
+
+    Args:
+        formation: the geometry (one formation; ``vmap`` for a batch).
+        pose: (x_M, y_M, φ), shape (3,). beta_f: junction angles β_if, shape (n,), rad.
+        wheel_angles: α_ji, shape (n, 2), rad; column 0 wheel B (α_1i), column 1 wheel C (α_2i).
+
+    Returns:
+        Array (n, 2, 4, 4) of wheel-centre frames in the world.
+    """
+    return as_matrix(reduce(compose, _robot_chain(formation, pose, beta_f, wheel_angles)))
+
+
+def contact_points(formation: Formation, pose, beta_f, wheel_angles, material_angles=None) -> jax.Array:
+    """World position of each wheel's contact point, T_0-Bi · ρ_K (eqs 9–16), evaluated right to left.
+
+    Args:
+        formation: the geometry. pose: (3,). beta_f: (n,). wheel_angles: α in the chain, (n, 2).
+        material_angles: α inside ρ, (n, 2); default ``wheel_angles``. Holding it fixed while ``wheel_angles``
+            varies follows one material point of the rim, which is what the no-slip condition constrains.
+
+    Returns:
+        Array (n, 2, 3): (x, y, z) in metres of the contact of wheel B (column 0) and C (column 1).
+    """
+    if material_angles is None:
+        material_angles = wheel_angles
+    p = contact_vector(material_angles, formation.wheel_radius)
+    for t in reversed(_robot_chain(formation, pose, beta_f, wheel_angles)):
+        p = apply(t, p)
+    shape = (formation.n_robots, 2)
+    return jnp.stack([jnp.broadcast_to(jnp.asarray(e), shape) for e in p[:3]], -1)
