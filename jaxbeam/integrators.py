@@ -1,0 +1,68 @@
+"""Fixed-step integrators, chosen by static configuration (hashable objects, not traced values).
+
+Each has ``step(fn, t, y, dt) -> y_next`` for a pytree state ``y`` and ``fn(t, y) -> dy/dt`` of the same
+structure, and its ``order`` (global error O(dt^order)).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+
+__all__ = ["RK4", "Euler", "Heun", "resolve"]
+
+
+def _axpy(a, x, y):
+    return jax.tree.map(lambda xi, yi: yi + a * xi, x, y)
+
+
+@dataclasses.dataclass(frozen=True)
+class Euler:
+    """Explicit Euler, order 1."""
+
+    order: int = 1
+
+    def step(self, fn, t, y, dt):
+        return _axpy(dt, fn(t, y), y)
+
+
+@dataclasses.dataclass(frozen=True)
+class Heun:
+    """Heun's method (explicit trapezoid), order 2."""
+
+    order: int = 2
+
+    def step(self, fn, t, y, dt):
+        k1 = fn(t, y)
+        k2 = fn(t + dt, _axpy(dt, k1, y))
+        return jax.tree.map(lambda yi, a, b: yi + dt / 2 * (a + b), y, k1, k2)
+
+
+@dataclasses.dataclass(frozen=True)
+class RK4:
+    """The classical 4-stage Runge–Kutta method, order 4 (the default)."""
+
+    order: int = 4
+
+    def step(self, fn, t, y, dt):
+        k1 = fn(t, y)
+        k2 = fn(t + dt / 2, _axpy(dt / 2, k1, y))
+        k3 = fn(t + dt / 2, _axpy(dt / 2, k2, y))
+        k4 = fn(t + dt, _axpy(dt, k3, y))
+        return jax.tree.map(lambda yi, a, b, c, d: yi + dt / 6 * (a + 2 * b + 2 * c + d), y, k1, k2, k3, k4)
+
+
+_BY_NAME = {"euler": Euler(), "heun": Heun(), "rk4": RK4()}
+
+
+def resolve(integrator):
+    """An integrator object from itself or its name (``"rk4"``, ``"heun"``, ``"euler"``)."""
+    if isinstance(integrator, str):
+        try:
+            return _BY_NAME[integrator.lower()]
+        except KeyError:
+            raise ValueError(f"integrator={integrator!r} is unknown; choose one of {sorted(_BY_NAME)}") from None
+    if not hasattr(integrator, "step"):
+        raise ValueError(f"integrator={integrator!r} has no step(fn, t, y, dt) method")
+    return integrator

@@ -1,0 +1,193 @@
+"""Planar tracks for the beam centre M with curvature C2 in arc length (paper §5, Fig. 3).
+
+A track is a chain of straights and corners. A corner of radius R and signed turn angle θ enters and leaves
+its constant curvature 1/R through transitions of length L_t whose curvature follows the quintic smoothstep
+6u⁵ − 15u⁴ + 10u³ (zero first and second derivatives at both ends), so κ(s) is C2 everywhere. Each transition
+turns through half as much as an arc of the same length would, so the corner's constant-curvature part is
+|θ|R − L_t long and the whole corner |θ|R + L_t; ``L_t > |θ|R`` is rejected (the transitions would overlap).
+
+Internally the track is a list of *pieces* on each of which κ goes from κ_a to κ_b by the smoothstep (κ_a = κ_b
+on straights and arcs). Heading is integrated in closed form; position by 8-point Gauss–Legendre quadrature
+from tabulated nodes every ≤ 5 cm, accurate to ~1e-13 m.
+
+Default corner course (our choice; the paper's figures give no dimensions): start at the origin heading +x,
+2 m straight, 90° left corner of radius 1 m, 2 m straight, 90° right corner of radius 1 m, 2 m straight, with
+0.4 m transitions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxbeam._checks import positive
+from jaxbeam._pytree import pytree_dataclass
+
+__all__ = ["Corner", "Straight", "Track", "corner_track", "make_track"]
+
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
+_NODE_SPACING = 0.05
+
+
+@dataclasses.dataclass(frozen=True)
+class Straight:
+    """A straight of ``length`` metres (> 0)."""
+
+    length: float
+
+
+@dataclasses.dataclass(frozen=True)
+class Corner:
+    """A corner of ``radius`` metres turning by ``angle`` rad (> 0 left, < 0 right), with C2 transitions.
+
+    ``transition`` is the length in metres of each curvature ramp (entry and exit); it must not exceed
+    |angle|·radius.
+    """
+
+    radius: float
+    angle: float
+    transition: float = 0.4
+
+
+def _clamp(x, lo, hi):
+    """Clamps with gradient 1 at the bounds (jnp.clip splits it to 1/2 there)."""
+    return jnp.where(x < lo, lo, jnp.where(x > hi, hi, x))
+
+
+def _smoothstep(u):
+    return u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
+
+
+def _smoothstep_integral(u):
+    return u**4 * (2.5 + u * (-3.0 + u))
+
+
+@pytree_dataclass
+class Track:
+    """A track: pieces with start arc length ``s0`` (P,), ``length`` (P,), curvature ends ``kappa_a``/``kappa_b``
+    (P,) in 1/m, start heading ``psi0`` (P,) in rad, and position nodes ``node_s`` (K,), ``node_xy`` (K, 2).
+
+    Build one with :func:`make_track` or :func:`corner_track`; it is a pytree of arrays (jit/vmap friendly).
+    """
+
+    s0: jax.Array
+    piece_length: jax.Array
+    kappa_a: jax.Array
+    kappa_b: jax.Array
+    psi0: jax.Array
+    node_s: jax.Array
+    node_xy: jax.Array
+
+    @property
+    def length(self):
+        """Total arc length in metres."""
+        return self.s0[-1] + self.piece_length[-1]
+
+    def _piece(self, s):
+        idx = jnp.clip(jnp.searchsorted(self.s0, s, side="right") - 1, 0, self.s0.shape[0] - 1)
+        return idx, _clamp((s - self.s0[idx]) / self.piece_length[idx], 0.0, 1.0)
+
+    def curvature(self, s):
+        """κ(s) in 1/m, vectorised over ``s`` (clipped to [0, length])."""
+        idx, u = self._piece(s)
+        return self.kappa_a[idx] + (self.kappa_b[idx] - self.kappa_a[idx]) * _smoothstep(u)
+
+    def heading(self, s):
+        """Path heading ψ(s) in rad (= the beam angle φ when M moves along the beam axis)."""
+        idx, u = self._piece(s)
+        ka, kb, ln = self.kappa_a[idx], self.kappa_b[idx], self.piece_length[idx]
+        return self.psi0[idx] + ln * (ka * u + (kb - ka) * _smoothstep_integral(u))
+
+    def position(self, s):
+        """Position of M, shape (..., 2), metres."""
+        s = _clamp(s, 0.0, self.length)
+        k = jnp.clip(jnp.searchsorted(self.node_s, s, side="right") - 1, 0, self.node_s.shape[0] - 1)
+        a = self.node_s[k]
+        half = (s - a) / 2
+        nodes = a[..., None] + half[..., None] * (1.0 + jnp.asarray(_GL_X))
+        psi = self.heading(nodes)
+        w = jnp.asarray(_GL_W) * half[..., None]
+        return self.node_xy[k] + jnp.stack([jnp.sum(w * jnp.cos(psi), -1), jnp.sum(w * jnp.sin(psi), -1)], -1)
+
+    def at(self, s):
+        """``(xy (..., 2), heading (...), curvature (...))`` at arc length ``s`` (any shape), vectorised."""
+        s = jnp.asarray(s)
+        return self.position(s), self.heading(s), self.curvature(s)
+
+
+def _pieces(segments: Sequence[Straight | Corner]):
+    pieces = []  # (length, kappa_a, kappa_b)
+    for i, seg in enumerate(segments):
+        if isinstance(seg, Straight):
+            pieces.append((positive(f"segments[{i}].length", seg.length, "a straight length in metres"), 0.0, 0.0))
+        elif isinstance(seg, Corner):
+            r = positive(f"segments[{i}].radius", seg.radius, "a corner radius in metres")
+            lt = positive(f"segments[{i}].transition", seg.transition, "a transition length in metres")
+            angle = float(seg.angle)
+            if not np.isfinite(angle) or angle == 0:
+                raise ValueError(f"segments[{i}].angle={seg.angle!r} is invalid; give a non-zero finite turn in rad")
+            arc = abs(angle) * r - lt
+            if arc < 0:
+                raise ValueError(
+                    f"segments[{i}]: transition={lt:g} m is longer than |angle|·radius = {abs(angle) * r:g} m, so "
+                    "the entry and exit transitions overlap; shorten the transition or raise the radius"
+                )
+            k = np.sign(angle) / r
+            pieces.append((lt, 0.0, k))
+            if arc > 0:
+                pieces.append((arc, k, k))
+            pieces.append((lt, k, 0.0))
+        else:
+            raise ValueError(f"segments[{i}]={seg!r} is not a Straight or a Corner")
+    return pieces
+
+
+def make_track(segments: Sequence[Straight | Corner], start=(0.0, 0.0, 0.0)) -> Track:
+    """Builds a :class:`Track` from segments, starting at ``start = (x, y, heading)``.
+
+    Raises:
+        ValueError: empty segments, non-positive lengths or radii, zero turns, overlapping transitions.
+    """
+    segments = list(segments)
+    if not segments:
+        raise ValueError("segments is empty; give at least one Straight or Corner")
+    start = np.asarray(start, dtype=float)
+    if start.shape != (3,) or not np.all(np.isfinite(start)):
+        raise ValueError(f"start={start.tolist()} must be three finite numbers (x m, y m, heading rad)")
+    lengths, ka, kb = (np.array(c, dtype=float) for c in zip(*_pieces(segments), strict=True))
+    s0 = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
+    psi0 = start[2] + np.concatenate([[0.0], np.cumsum(lengths * (ka + kb) / 2)[:-1]])
+    total = float(np.sum(lengths))
+    node_s = np.linspace(0.0, total, int(np.ceil(total / _NODE_SPACING)) + 1)
+    partial = Track(jnp.asarray(s0), jnp.asarray(lengths), jnp.asarray(ka), jnp.asarray(kb), jnp.asarray(psi0),
+                    jnp.asarray(node_s), jnp.zeros((node_s.size, 2)))
+    node_xy = start[:2] + np.concatenate([[[0.0, 0.0]], np.cumsum(_cell_integrals(partial, node_s), 0)])
+    return dataclasses.replace(partial, node_xy=jnp.asarray(node_xy))
+
+
+def _cell_integrals(track: Track, node_s: np.ndarray) -> np.ndarray:
+    a, b = node_s[:-1], node_s[1:]
+    half = (b - a) / 2
+    nodes = a[:, None] + half[:, None] * (1.0 + _GL_X)
+    psi = np.asarray(track.heading(jnp.asarray(nodes)))
+    w = _GL_W * half[:, None]
+    return np.stack([np.sum(w * np.cos(psi), -1), np.sum(w * np.sin(psi), -1)], -1)
+
+
+def corner_track(segments: Sequence[Straight | Corner] | None = None, start=(0.0, 0.0, 0.0)) -> Track:
+    """The default corner course (see module docstring), or a track from ``segments``.
+
+    Example:
+        >>> import jaxbeam as jb
+        >>> round(float(jb.corner_track().length), 4)
+        9.9416
+    """
+    if segments is None:
+        segments = [
+            Straight(2.0), Corner(1.0, np.pi / 2), Straight(2.0), Corner(1.0, -np.pi / 2), Straight(2.0),
+        ]
+    return make_track(segments, start)
