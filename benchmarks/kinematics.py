@@ -11,7 +11,6 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-
 from _common import device_info, emit, time_jitted
 
 

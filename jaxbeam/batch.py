@@ -59,7 +59,7 @@ class SweepMetrics:
 
 
 def _metrics_one(formation, track, profile, beta_f0, dt, limits, n_steps, integrator, jerk):
-    rates, first, second = _flow(formation, track, profile)
+    rates, derivatives = _flow(formation, track, profile)
     r = formation.wheel_radius
 
     def deriv(t, y):
@@ -71,9 +71,11 @@ def _metrics_one(formation, track, profile, beta_f0, dt, limits, n_steps, integr
     def body(carry, k):
         y, m = carry
         t = k * dt
-        w, _ = rates(t, y[0])
-        acc = first(t, y[0])[0]
-        jrk = jnp.max(jnp.abs(second(t, y[0])[0])) if jerk else jnp.nan
+        if jerk:
+            w, acc, jrk = derivatives(t, y[0], 2)
+            jrk = jnp.max(jnp.abs(jrk))
+        else:
+            (w, acc), jrk = derivatives(t, y[0], 1), jnp.nan
         pose_cmd, _ = beam_motion(track, profile, t)
         _, _, res = forward_kinematics(formation, y[1], y[2], w)
         peak_beta = jnp.max(jnp.abs(y[0]))
@@ -93,8 +95,18 @@ def _metrics_one(formation, track, profile, beta_f0, dt, limits, n_steps, integr
 
     dtype = beta_f0.dtype
     zero, inf = jnp.zeros((), dtype), jnp.full((), jnp.inf, dtype)
-    m0 = SweepMetrics(zero, zero, zero if jerk else jnp.full((), jnp.nan, dtype), zero, zero, zero, inf, inf,
-                      jnp.array(True), jnp.array(True))
+    m0 = SweepMetrics(
+        zero,
+        zero,
+        zero if jerk else jnp.full((), jnp.nan, dtype),
+        zero,
+        zero,
+        zero,
+        inf,
+        inf,
+        jnp.array(True),
+        jnp.array(True),
+    )
     pose0, _ = beam_motion(track, profile, zero)
     (_, m), _ = jax.lax.scan(body, ((beta_f0, pose0, beta_f0), m0), jnp.arange(n_steps + 1, dtype=dtype))
     if limits is not None:
@@ -117,9 +129,21 @@ def _shard(tree, mesh):
     return jax.tree.map(lambda x: jax.device_put(x, sharding), tree)
 
 
-def sweep(formations: Formation, track: Track, profile: Profile, dt: float = 0.01, limits: WheelLimits | None = None,
-          *, beta_f0=None, n_steps: int | None = None, integrator="rk4", jerk: bool | None = None,
-          devices=None, chunk_size: int | None = None, progress=None) -> SweepMetrics:
+def sweep(
+    formations: Formation,
+    track: Track,
+    profile: Profile,
+    dt: float = 0.01,
+    limits: WheelLimits | None = None,
+    *,
+    beta_f0=None,
+    n_steps: int | None = None,
+    integrator="rk4",
+    jerk: bool | None = None,
+    devices=None,
+    chunk_size: int | None = None,
+    progress=None,
+) -> SweepMetrics:
     """Metrics of the IK-driven rollout and its FK emulation for every formation of a batch.
 
     Args:
@@ -157,14 +181,20 @@ def sweep(formations: Formation, track: Track, profile: Profile, dt: float = 0.0
     mesh = Mesh(np.array(devices), ("batch",))
     chunk = b if chunk_size is None else max(1, int(chunk_size))
     chunk = math.ceil(chunk / len(devices)) * len(devices)
-    run = partial(_sweep_batch, limits=limits, n_steps=n_steps, integrator=resolve(integrator), jerk=jerk,
-                  profile_batched=profile_batched)
+    run = partial(
+        _sweep_batch,
+        limits=limits,
+        n_steps=n_steps,
+        integrator=resolve(integrator),
+        jerk=jerk,
+        profile_batched=profile_batched,
+    )
     outputs = []
     for start in range(0, b, chunk):
         stop = min(start + chunk, b)
         take = np.arange(start, start + chunk).clip(max=b - 1)  # pad the last chunk by repeating its end
-        part = jax.tree.map(lambda x: x[take], (formations, beta_f0))
-        prof = jax.tree.map(lambda x: x[take], profile) if profile_batched else profile
+        part = jax.tree.map(lambda x, take=take: x[take], (formations, beta_f0))
+        prof = jax.tree.map(lambda x, take=take: x[take], profile) if profile_batched else profile
         if len(devices) > 1:
             part = _shard(part, mesh)
             prof = _shard(prof, mesh) if profile_batched else prof

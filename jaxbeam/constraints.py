@@ -67,7 +67,10 @@ def slip_velocities(formation: Formation, pose, beta_f, twist, beta_f_dot, wheel
     """
     n = formation.n_robots
     pose, beta_f, twist, beta_f_dot, wheel_rates = _checks.shapes(
-        pose=(pose, (3,)), beta_f=(beta_f, (n,)), twist=(twist, (3,)), beta_f_dot=(beta_f_dot, (n,)),
+        pose=(pose, (3,)),
+        beta_f=(beta_f, (n,)),
+        twist=(twist, (3,)),
+        beta_f_dot=(beta_f_dot, (n,)),
         wheel_rates=(wheel_rates, (n, 2)),
     )
     if wheel_angles is None:

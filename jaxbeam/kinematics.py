@@ -77,8 +77,11 @@ def _solve3(m, rhs):
     """Cramer's rule for a 3×3 system given as nested lists of scalars; plain arithmetic, no LAPACK."""
 
     def det(c0, c1, c2):
-        return (c0[0] * (c1[1] * c2[2] - c1[2] * c2[1]) - c1[0] * (c0[1] * c2[2] - c0[2] * c2[1])
-                + c2[0] * (c0[1] * c1[2] - c0[2] * c1[1]))
+        return (
+            c0[0] * (c1[1] * c2[2] - c1[2] * c2[1])
+            - c1[0] * (c0[1] * c2[2] - c0[2] * c2[1])
+            + c2[0] * (c0[1] * c1[2] - c0[2] * c1[1])
+        )
 
     cols = [[m[i][j] for i in range(3)] for j in range(3)]
     d = det(*cols)
@@ -162,4 +165,3 @@ def forward_kinematics_global(formation: Formation, pose, beta, wheel_rates):
     """
     twist, beta_f_dot, residual = forward_kinematics(formation, pose, global_to_junction(pose, beta), wheel_rates)
     return twist, junction_to_global(twist, beta_f_dot), residual
-

@@ -46,14 +46,18 @@ def no_slip_rows(formation, pose, beta_f, twist, beta_f_dot, wheel_rates, *, as_
         c, s = jnp.cos(b), jnp.sin(b)
         bd = beta_f_dot[i]
         a1, a2 = wheel_rates[i, 0], wheel_rates[i, 1]
-        wheel_b = jnp.stack([
-            x_dot + (c * l1 + s * l3 - side * half * jnp.sin(phi)) * phi_dot + (c * l1 + s * l3) * bd - c * r * a1,
-            y_dot + (s * l1 - c * l3 + side * half * jnp.cos(phi)) * phi_dot + (s * l1 - c * l3) * bd - s * r * a1,
-        ])
-        wheel_c = jnp.stack([
-            x_dot - (c * l1 - s * l3 + side * half * jnp.sin(phi)) * phi_dot - (c * l1 - s * l3) * bd - c * r * a2,
-            y_dot - (s * l1 + c * l3 - side * half * jnp.cos(phi)) * phi_dot - (s * l1 + c * l3) * bd - s * r * a2,
-        ])
+        wheel_b = jnp.stack(
+            [
+                x_dot + (c * l1 + s * l3 - side * half * jnp.sin(phi)) * phi_dot + (c * l1 + s * l3) * bd - c * r * a1,
+                y_dot + (s * l1 - c * l3 + side * half * jnp.cos(phi)) * phi_dot + (s * l1 - c * l3) * bd - s * r * a1,
+            ]
+        )
+        wheel_c = jnp.stack(
+            [
+                x_dot - (c * l1 - s * l3 + side * half * jnp.sin(phi)) * phi_dot - (c * l1 - s * l3) * bd - c * r * a2,
+                y_dot - (s * l1 + c * l3 - side * half * jnp.cos(phi)) * phi_dot - (s * l1 + c * l3) * bd - s * r * a2,
+            ]
+        )
         rows.append(jnp.stack([wheel_b, wheel_c]))
     return jnp.stack(rows)
 
@@ -68,14 +72,18 @@ def inverse_kinematics(formation, pose, beta_f, twist):
     cb1, sb1 = jnp.cos(beta_f[0]), jnp.sin(beta_f[0])
     cb2, sb2 = jnp.cos(beta_f[1]), jnp.sin(beta_f[1])
     den = 2 * r * l3
-    a11 = (2 * (l3 * c1 - l1 * s1) * x_dot + 2 * (l1 * c1 + l3 * s1) * y_dot
-           + (l1 * l * cb1 + l3 * l * sb1) * phi_dot) / den  # eq 39
-    a21 = (2 * (l3 * c1 + l1 * s1) * x_dot - 2 * (l1 * c1 - l3 * s1) * y_dot
-           - (l1 * l * cb1 - l3 * l * sb1) * phi_dot) / den  # eq 40
-    a12 = (2 * (l3 * c2 - l1 * s2) * x_dot + 2 * (l1 * c2 + l3 * s2) * y_dot
-           - (l1 * l * cb2 + l3 * l * sb2) * phi_dot) / den  # eq 41
-    a22 = (2 * (l3 * c2 + l1 * s2) * x_dot - 2 * (l1 * c2 - l3 * s2) * y_dot
-           + (l1 * l * cb2 - l3 * l * sb2) * phi_dot) / den  # eq 42
+    a11 = (
+        2 * (l3 * c1 - l1 * s1) * x_dot + 2 * (l1 * c1 + l3 * s1) * y_dot + (l1 * l * cb1 + l3 * l * sb1) * phi_dot
+    ) / den  # eq 39
+    a21 = (
+        2 * (l3 * c1 + l1 * s1) * x_dot - 2 * (l1 * c1 - l3 * s1) * y_dot - (l1 * l * cb1 - l3 * l * sb1) * phi_dot
+    ) / den  # eq 40
+    a12 = (
+        2 * (l3 * c2 - l1 * s2) * x_dot + 2 * (l1 * c2 + l3 * s2) * y_dot - (l1 * l * cb2 + l3 * l * sb2) * phi_dot
+    ) / den  # eq 41
+    a22 = (
+        2 * (l3 * c2 + l1 * s2) * x_dot - 2 * (l1 * c2 - l3 * s2) * y_dot + (l1 * l * cb2 - l3 * l * sb2) * phi_dot
+    ) / den  # eq 42
     b1 = (-2 * x_dot * s1 + 2 * y_dot * c1 + l * cb1 * phi_dot) / (2 * l3) - phi_dot  # eq 43
     b2 = (-2 * x_dot * s2 + 2 * y_dot * c2 - l * cb2 * phi_dot) / (2 * l3) - phi_dot  # eq 44
     return jnp.stack([jnp.stack([a11, a21]), jnp.stack([a12, a22])]), jnp.stack([b1, b2])
@@ -91,10 +99,12 @@ def inverse_kinematics_global(formation, pose, beta, twist):
     for b, sign in ((beta[0], 1.0), (beta[1], -1.0)):
         c, s = jnp.cos(b), jnp.sin(b)
         cd, sd = jnp.cos(phi - b), jnp.sin(phi - b)
-        first = (2 * (l3 * c - l1 * s) * x_dot + 2 * (l1 * c + l3 * s) * y_dot
-                 + sign * (l1 * l * cd - l3 * l * sd) * phi_dot) / den  # eqs 45, 47
-        second = (2 * (l3 * c + l1 * s) * x_dot - 2 * (l1 * c - l3 * s) * y_dot
-                  - sign * (l1 * l * cd + l3 * l * sd) * phi_dot) / den  # eqs 46, 48
+        first = (
+            2 * (l3 * c - l1 * s) * x_dot + 2 * (l1 * c + l3 * s) * y_dot + sign * (l1 * l * cd - l3 * l * sd) * phi_dot
+        ) / den  # eqs 45, 47
+        second = (
+            2 * (l3 * c + l1 * s) * x_dot - 2 * (l1 * c - l3 * s) * y_dot - sign * (l1 * l * cd + l3 * l * sd) * phi_dot
+        ) / den  # eqs 46, 48
         out.append(jnp.stack([first, second]))
         rates.append((-2 * x_dot * s + 2 * y_dot * c + sign * l * phi_dot * jnp.cos(b - phi)) / (2 * l3))  # 49, 50
     return jnp.stack(out), jnp.stack(rates)
@@ -133,10 +143,18 @@ def forward_kinematics(formation, pose, beta_f, wheel_rates):
     c2, s2 = jnp.cos(phi + beta_f[1]), jnp.sin(phi + beta_f[1])
     a11, a21, a12, a22 = wheel_rates[0, 0], wheel_rates[0, 1], wheel_rates[1, 0], wheel_rates[1, 1]
     den = 2 * l1 * l * sphi
-    b1 = (r * (l * sphi + l1 * c1 - l3 * s1) * a11 + r * (-l * sphi + l1 * c1 + l3 * s1) * a21
-          + r * (-l1 * c2 + l3 * s2) * a12 + r * (-l1 * c2 - l3 * s2) * a22) / den  # eq 28
-    b2 = (r * (l1 * c1 - l3 * s1) * a11 + r * (l1 * c1 + l3 * s1) * a21
-          + r * (l * sphi - l1 * c2 + l3 * s2) * a12 + r * (-l * sphi - l1 * c2 - l3 * s2) * a22) / den  # eq 29
+    b1 = (
+        r * (l * sphi + l1 * c1 - l3 * s1) * a11
+        + r * (-l * sphi + l1 * c1 + l3 * s1) * a21
+        + r * (-l1 * c2 + l3 * s2) * a12
+        + r * (-l1 * c2 - l3 * s2) * a22
+    ) / den  # eq 28
+    b2 = (
+        r * (l1 * c1 - l3 * s1) * a11
+        + r * (l1 * c1 + l3 * s1) * a21
+        + r * (l * sphi - l1 * c2 + l3 * s2) * a12
+        + r * (-l * sphi - l1 * c2 - l3 * s2) * a22
+    ) / den  # eq 29
     return twist, jnp.stack([b1, b2])
 
 
@@ -145,5 +163,6 @@ def phi_dot_eq27_as_printed(formation, pose, beta_f, wheel_rates):
     l, r = formation.beam_length, formation.wheel_radius
     phi = pose[2]
     c1, c2 = jnp.cos(phi + beta_f[0]), jnp.cos(phi + beta_f[1])
-    return (r * c2 / (2 * l * jnp.sin(phi)) * (wheel_rates[1, 0] + wheel_rates[1, 1])
-            - r * c1 / (2 * l * jnp.sin(phi)) * (wheel_rates[0, 0] + wheel_rates[0, 1]))
+    return r * c2 / (2 * l * jnp.sin(phi)) * (wheel_rates[1, 0] + wheel_rates[1, 1]) - r * c1 / (
+        2 * l * jnp.sin(phi)
+    ) * (wheel_rates[0, 0] + wheel_rates[0, 1])

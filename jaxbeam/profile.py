@@ -99,8 +99,9 @@ def _intervals(track: Track, curved: bool):
     return runs
 
 
-def speed_profile(track: Track, peak_speed: float = 0.2, *, max_accel: float = 0.1,
-                  corner_speed: float | None = None) -> Profile:
+def speed_profile(
+    track: Track, peak_speed: float = 0.2, *, max_accel: float = 0.1, corner_speed: float | None = None
+) -> Profile:
     """A rest-to-rest C2 profile: accelerate, cruise at ``peak_speed``, optionally hold ``corner_speed`` on
     curved parts, brake to rest exactly at the track's end.
 
@@ -141,7 +142,8 @@ def speed_profile(track: Track, peak_speed: float = 0.2, *, max_accel: float = 0
             warnings.warn(
                 f"speed_profile: interval [{lo:.3f}, {hi:.3f}] m is too short to reach {top:g} m/s with "
                 f"max_accel={a:g} m/s²; its top speed is lowered to {lowered:.4f} m/s",
-                UserWarning, stacklevel=2,
+                UserWarning,
+                stacklevel=2,
             )
             top = float(lowered)
         up, down = _ramp(v_in, top, a), _ramp(top, v_out, a)

@@ -84,21 +84,29 @@ def beam_motion(track: Track, profile: Profile, t):
 
 
 def _flow(formation, track, profile):
-    """IK along the commanded motion as a function of (t, β_f), and its exact time derivatives."""
+    """IK along the commanded motion as a function of (t, β_f), and its exact total time derivatives.
+
+    Returns ``rates(t, β_f) -> (α̇, β̇_f)`` and ``derivatives(t, β_f, order) -> (α̇, α̈[, α⃛])``, the latter by
+    nested JVPs along the flow (1, β̇_f) — no finite differences.
+    """
 
     def rates(t, beta_f):
         pose, twist = beam_motion(track, profile, t)
         return inverse_kinematics(formation, pose, beta_f, twist)
 
     def first(t, beta_f):
-        _, bd = rates(t, beta_f)
-        return jax.jvp(rates, (t, beta_f), (jnp.ones_like(t), bd))[1]
+        (w, bd), (w_dot, bd_dot) = jax.jvp(rates, (t, beta_f), (jnp.ones_like(t), rates(t, beta_f)[1]))
+        return (w, bd, w_dot), (w_dot, bd_dot)
 
-    def second(t, beta_f):
-        _, bd = rates(t, beta_f)
-        return jax.jvp(first, (t, beta_f), (jnp.ones_like(t), bd))[1]
+    def derivatives(t, beta_f, order=2):
+        if order == 1:
+            w, _, w_dot = first(t, beta_f)[0]
+            return w, w_dot
+        bd = rates(t, beta_f)[1]
+        ((w, _, w_dot), _), ((_, _, w_ddot), _) = jax.jvp(first, (t, beta_f), (jnp.ones_like(t), bd))
+        return w, w_dot, w_ddot
 
-    return rates, first, second
+    return rates, derivatives
 
 
 def n_steps_for(profile: Profile, dt: float) -> int:
@@ -116,7 +124,7 @@ def _dt(dt) -> float:
 
 @partial(jax.jit, static_argnames=("n_steps", "integrator"))
 def _simulate(formation, track, profile, beta_f0, dt, n_steps, integrator):
-    rates, first, second = _flow(formation, track, profile)
+    rates, derivatives = _flow(formation, track, profile)
 
     def deriv(t, y):
         w, bd = rates(t, y[0])
@@ -128,8 +136,8 @@ def _simulate(formation, track, profile, beta_f0, dt, n_steps, integrator):
         s, speed, _ = profile.at(t)
         pose, twist = beam_motion(track, profile, t)
         w, bd = rates(t, beta_f)
-        record = Trajectory(t, s, speed, pose, twist, beta_f, bd, alpha, w, first(t, beta_f)[0],
-                            second(t, beta_f)[0])
+        _, w_dot, w_ddot = derivatives(t, beta_f)
+        record = Trajectory(t, s, speed, pose, twist, beta_f, bd, alpha, w, w_dot, w_ddot)
         return integrator.step(deriv, t, y, dt), record
 
     alpha0 = jnp.zeros((formation.n_robots, 2), beta_f0.dtype)
@@ -137,8 +145,16 @@ def _simulate(formation, track, profile, beta_f0, dt, n_steps, integrator):
     return traj
 
 
-def simulate(formation: Formation, track: Track, profile: Profile, dt: float = 0.01, *, beta_f0=None,
-             n_steps: int | None = None, integrator="rk4") -> Trajectory:
+def simulate(
+    formation: Formation,
+    track: Track,
+    profile: Profile,
+    dt: float = 0.01,
+    *,
+    beta_f0=None,
+    n_steps: int | None = None,
+    integrator="rk4",
+) -> Trajectory:
     """IK-driven rollout of one formation along ``track`` with ``profile`` (jit/vmap-able over ``formation``).
 
     Args:
@@ -169,8 +185,12 @@ def _interpolate(samples, dt, t):
     u = x - k
     idx = k + jnp.arange(min(4, n))
     nodes = jnp.arange(min(4, n), dtype=u.dtype)
-    weights = jnp.stack([jnp.prod(jnp.where(nodes != j, (u - nodes) / jnp.where(nodes != j, j - nodes, 1.0), 1.0))
-                         for j in range(min(4, n))])
+    weights = jnp.stack(
+        [
+            jnp.prod(jnp.where(nodes != j, (u - nodes) / jnp.where(nodes != j, j - nodes, 1.0), 1.0))
+            for j in range(min(4, n))
+        ]
+    )
     return jnp.tensordot(weights, samples[idx], axes=1)
 
 

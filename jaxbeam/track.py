@@ -163,8 +163,15 @@ def make_track(segments: Sequence[Straight | Corner], start=(0.0, 0.0, 0.0)) -> 
     psi0 = start[2] + np.concatenate([[0.0], np.cumsum(lengths * (ka + kb) / 2)[:-1]])
     total = float(np.sum(lengths))
     node_s = np.linspace(0.0, total, int(np.ceil(total / _NODE_SPACING)) + 1)
-    partial = Track(jnp.asarray(s0), jnp.asarray(lengths), jnp.asarray(ka), jnp.asarray(kb), jnp.asarray(psi0),
-                    jnp.asarray(node_s), jnp.zeros((node_s.size, 2)))
+    partial = Track(
+        jnp.asarray(s0),
+        jnp.asarray(lengths),
+        jnp.asarray(ka),
+        jnp.asarray(kb),
+        jnp.asarray(psi0),
+        jnp.asarray(node_s),
+        jnp.zeros((node_s.size, 2)),
+    )
     node_xy = start[:2] + np.concatenate([[[0.0, 0.0]], np.cumsum(_cell_integrals(partial, node_s), 0)])
     return dataclasses.replace(partial, node_xy=jnp.asarray(node_xy))
 
@@ -188,6 +195,10 @@ def corner_track(segments: Sequence[Straight | Corner] | None = None, start=(0.0
     """
     if segments is None:
         segments = [
-            Straight(2.0), Corner(1.0, np.pi / 2), Straight(2.0), Corner(1.0, -np.pi / 2), Straight(2.0),
+            Straight(2.0),
+            Corner(1.0, np.pi / 2),
+            Straight(2.0),
+            Corner(1.0, -np.pi / 2),
+            Straight(2.0),
         ]
     return make_track(segments, start)

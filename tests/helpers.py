@@ -18,8 +18,11 @@ def random_formation(rng, n=2, paper_attach=True):
         attach = np.sort(rng.uniform(-l / 2, l / 2, n))[::-1]
         attach[0], attach[-1] = l / 2, -l / 2
     return jb.Formation(
-        beam_length=l, half_track=rng.uniform(0.05, 0.2), hitch_offset=rng.uniform(0.03, 0.3),
-        wheel_radius=rng.uniform(0.02, 0.1), attach=attach,
+        beam_length=l,
+        half_track=rng.uniform(0.05, 0.2),
+        hitch_offset=rng.uniform(0.03, 0.3),
+        wheel_radius=rng.uniform(0.02, 0.1),
+        attach=attach,
     )
 
 

@@ -27,9 +27,7 @@ def test_dh_transform_matches_rz_tz_tx_rx():
 def test_compose_and_apply_equal_matrix_products():
     t1 = dh.dh_transform(0.2, 0.1, 0.4, -0.3)
     t2 = dh.wheel_frame(0.7, -0.09)
-    np.testing.assert_allclose(
-        dh.as_matrix(dh.compose(t1, t2)), dh.as_matrix(t1) @ dh.as_matrix(t2), atol=1e-14
-    )
+    np.testing.assert_allclose(dh.as_matrix(dh.compose(t1, t2)), dh.as_matrix(t1) @ dh.as_matrix(t2), atol=1e-14)
     p = (0.1, -0.2, 0.3, 1.0)
     np.testing.assert_allclose(jnp.stack(dh.apply(t1, p)), dh.as_matrix(t1) @ np.array(p), atol=1e-14)
 

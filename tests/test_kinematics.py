@@ -123,7 +123,9 @@ def test_three_robots_with_end_points_only_reduce_to_two():
 
 def _geometry_fn(fn):
     def wrapped(l, l1, l3, r, pose, beta_f, x):
-        f = jb.Formation(beam_length=l, half_track=l1, hitch_offset=l3, wheel_radius=r, attach=jnp.stack([l / 2, -l / 2]))
+        f = jb.Formation(
+            beam_length=l, half_track=l1, hitch_offset=l3, wheel_radius=r, attach=jnp.stack([l / 2, -l / 2])
+        )
         return fn(f, pose, beta_f, x)
 
     return wrapped
@@ -166,7 +168,9 @@ def test_vmap_over_formations_equals_loop():
 
 def test_float32_smoke_path():
     f32 = jb.Formation(
-        beam_length=np.float32(1.0), half_track=np.float32(0.09), hitch_offset=np.float32(0.1),
+        beam_length=np.float32(1.0),
+        half_track=np.float32(0.09),
+        hitch_offset=np.float32(0.1),
         wheel_radius=np.float32(0.05),
     )
     pose = jnp.array([0.1, 0.2, 0.4], jnp.float32)

@@ -9,9 +9,7 @@ from hypothesis import strategies as st
 import jaxbeam as jb
 from tests.helpers import fk, ik
 
-angles = st.one_of(
-    st.floats(-3.1, 3.1), st.sampled_from([0.0, np.pi / 2, -np.pi / 2, np.pi, 1e-9, -1e-9])
-)
+angles = st.one_of(st.floats(-3.1, 3.1), st.sampled_from([0.0, np.pi / 2, -np.pi / 2, np.pi, 1e-9, -1e-9]))
 junction = st.one_of(st.floats(-1.3, 1.3), st.sampled_from([0.0, 1e-9]))
 rate = st.floats(-1.0, 1.0)
 
@@ -25,8 +23,11 @@ def formations(draw, n=None):
     if len(set(np.round(attach, 6))) < n:
         attach = list(np.linspace(l / 2, -l / 2, n))
     return jb.Formation(
-        beam_length=l, half_track=draw(st.floats(0.03, 0.3)), hitch_offset=draw(st.floats(0.02, 0.4)),
-        wheel_radius=draw(st.floats(0.02, 0.15)), attach=attach,
+        beam_length=l,
+        half_track=draw(st.floats(0.03, 0.3)),
+        hitch_offset=draw(st.floats(0.02, 0.4)),
+        wheel_radius=draw(st.floats(0.02, 0.15)),
+        attach=attach,
     )
 
 
