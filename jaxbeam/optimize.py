@@ -1,0 +1,286 @@
+"""Time-optimal C2 speed profiles along a track under wheel limits, on two backends (CasADi/IPOPT and optax).
+
+The problem (see :mod:`jaxbeam.path` for why it is posed in the path coordinate's gains g(s)): find the
+duration T and a rest-to-rest C2 speed v(τ) = Σ c_k B_k(τ) (cubic B-spline in τ = t/T, see
+:mod:`jaxbeam._spline`) that minimise T subject to
+
+    T·(w·c) = L (the whole track),   c ≥ 0 (forward motion),
+    |g(s)·v| ≤ max_rate,   |g'(s)·v² + g(s)·s̈| ≤ max_accel,   |g''·v³ + 3g'·v·s̈ + g·s⃛| ≤ max_jerk (optional)
+
+at two points per spline span. ``backend="casadi"`` solves it with IPOPT; ``backend="optax"`` by an augmented
+Lagrangian with Adam, jit-compiled and ``vmap``-ed over a batch of formations. Both finish with an exact
+time-scaling that makes every checked constraint hold, and return an :class:`OptimizeResult` whose
+``profile`` :func:`jaxbeam.simulate` accepts. :func:`duration_gradient` gives d(T*)/d(geometry) by the
+envelope theorem (multipliers × ∂constraints/∂geometry, by JAX AD through the path table).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxbeam import _spline
+from jaxbeam.formation import Formation
+from jaxbeam.limits import WheelLimits
+from jaxbeam.path import PathTable, path_table
+from jaxbeam.profile import Profile
+from jaxbeam.track import Track
+
+__all__ = ["OptimizeResult", "duration_gradient", "time_optimal", "constraint_rows"]
+
+_BACKENDS = ("casadi", "optax")
+
+
+@dataclasses.dataclass(frozen=True)
+class OptimizeResult:
+    """Outcome of :func:`time_optimal`. For a batch of B formations every array gains a leading B axis and
+    ``status``/``message`` become tuples.
+
+    Attributes:
+        duration: minimum time T, s. status: ``"converged"``, ``"max_iterations"``, ``"limits_violated"`` or
+            ``"failed"``. message: a plain sentence. t, s, speed: (N,) samples of the profile (s, m, m/s).
+        profile: a :class:`~jaxbeam.profile.Profile` (batched for a batch). coeffs: spline coefficients c.
+        multipliers: constraint multipliers (for :func:`duration_gradient`). max_violation: largest relative
+            excess over a limit at the checked points after time-scaling (≤ 0 when all hold).
+        backend, iterations, solve_time_s: bookkeeping; context: what :func:`duration_gradient` needs.
+    """
+
+    duration: object
+    status: object
+    message: object
+    t: object
+    s: object
+    speed: object
+    profile: Profile
+    coeffs: object
+    multipliers: object
+    max_violation: object
+    backend: str
+    iterations: object
+    solve_time_s: float
+    context: dict = dataclasses.field(repr=False, default_factory=dict)
+
+    @property
+    def success(self):
+        ok = (
+            np.asarray(self.status == "converged")
+            if isinstance(self.status, str)
+            else np.array([s == "converged" for s in self.status])
+        )
+        return bool(ok) if ok.ndim == 0 else ok
+
+
+def constraint_rows(c, duration, table: PathTable, basis: _spline.SplineBasis, limits: WheelLimits):
+    """Normalised limit rows h ≤ 0 (JAX): ±rate/max_rate − 1, ±accel/max_accel − 1[, ±jerk/max_jerk − 1].
+
+    Args:
+        c: free spline coefficients (M,), m/s. duration: T, s. table: the formation's path table.
+
+    Returns:
+        Array (P·n·2·k·2,) ordered (kind, point, robot, wheel, sign).
+    """
+
+    def times(name):  # dense products: one GEMM when vmapped over formations (gathers/scatters are slow)
+        return jnp.asarray(getattr(basis, name)) @ c
+
+    s = duration * times("S")
+    v = times("B0")
+    a = times("B1") / duration
+    g, dg, ddg = table.at(s)
+    v3, a3 = v[:, None, None], a[:, None, None]
+    rows = [g * v3 / limits.max_rate, (dg * v3**2 + g * a3) / limits.max_accel]
+    if limits.max_jerk is not None:
+        j3 = (times("B2") / duration**2)[:, None, None]
+        rows.append((ddg * v3**3 + 3 * dg * v3 * a3 + g * j3) / limits.max_jerk)
+    x = jnp.stack(rows)
+    return jnp.stack([x - 1.0, -x - 1.0], -1).reshape(-1)
+
+
+def _time_scale(c, duration, table, basis, limits):
+    """Slows a profile by the least factor k ≥ 1 that makes every checked limit hold (v/k, a/k², j/k³)."""
+    h = np.asarray(constraint_rows(jnp.asarray(c), duration, table, basis, limits)) + 1.0
+    kinds = h.reshape(3 if limits.max_jerk is not None else 2, -1)
+    ratios = [np.max(kinds[i]) ** (1.0 / (i + 1)) for i in range(kinds.shape[0])]
+    k = max(1.0, *ratios)
+    return c / k, duration * k, k
+
+
+def _initial_guess(table, basis, length, limits, sweeps: int = 4):
+    """A feasible start near the rate-limit curve: c_k ≈ 0.9·max_rate/max|g(s(τ_k))| by a few fixed-point
+    sweeps of the positions, then time-scaled until every checked limit holds."""
+    ss = np.asarray(table.s, float)
+    gmax = np.max(np.abs(np.asarray(table.g, float)).reshape(ss.size, -1), axis=1)
+    cap = limits.max_rate / np.maximum(gmax, 1e-12)
+    greville = np.clip(np.convolve(np.linspace(0, 1, basis.spans + 1), np.ones(3) / 3, "valid"), 0, 1)[: basis.n_free]
+    c = np.full(basis.n_free, 0.5 * cap.min())
+    for _ in range(sweeps):
+        duration = length / float(basis.w @ c)
+        s_at = duration * _spline_antiderivative(basis, c, greville)
+        c = 0.9 * np.interp(s_at, ss, cap)
+    duration = length / float(basis.w @ c)
+    c, duration, _ = _time_scale(c, duration, table, basis, limits)
+    return c, duration
+
+
+def _spline_antiderivative(basis, c, tau):
+    return np.interp(tau, basis.tau, basis.S @ c)
+
+
+def _sample(basis, c, duration, n=None):
+    prof = _spline.to_profile(basis.spans, c, duration)
+    t = np.linspace(0, duration, n or 4 * basis.spans + 1)
+    s, v, _ = prof.at(jnp.asarray(t))
+    return prof, t, np.asarray(s), np.asarray(v)
+
+
+def _validate(track, limits, backend, intervals):
+    if not isinstance(track, Track):
+        raise ValueError(f"track={track!r} must be a jaxbeam Track (see jaxbeam.corner_track)")
+    if not isinstance(limits, WheelLimits):
+        raise ValueError(f"limits={limits!r} must be a jaxbeam.WheelLimits")
+    if backend not in _BACKENDS:
+        raise ValueError(f"backend={backend!r} is unknown; choose one of {_BACKENDS}")
+    if int(intervals) != intervals or intervals < 6:
+        raise ValueError(f"intervals={intervals!r} must be an integer >= 6")
+
+
+def time_optimal(
+    formation: Formation,
+    track: Track,
+    limits: WheelLimits,
+    backend: str = "casadi",
+    *,
+    intervals: int = 200,
+    points_per_span: int = 3,
+    table_points: int = 2001,
+    beta_f0=None,
+    options: dict | None = None,
+    progress=None,
+) -> OptimizeResult:
+    """The fastest rest-to-rest C2 profile along ``track`` whose wheel rates respect ``limits``.
+
+    Args:
+        formation: one formation, or (``backend="optax"`` only) a batch with leading axis B.
+        track: the exact path of M. limits: :class:`~jaxbeam.limits.WheelLimits`.
+        backend: ``"casadi"`` (IPOPT) or ``"optax"`` (augmented Lagrangian + Adam, batched with vmap).
+        intervals: spline spans (the optimisation grid). points_per_span: limit check points per span in the
+            solve; the final time-scaling re-checks on 10 points per span.
+        table_points: stations of the path table g(s). beta_f0: initial junction angles (default 0).
+        options: backend options (casadi: ``ipopt`` dict, ``max_iter``; optax: ``outer``, ``inner``, ``lr``).
+        progress: optional callable(str) for stage messages.
+
+    Returns:
+        :class:`OptimizeResult`; ``status``/``message`` say plainly when the solver did not converge.
+    """
+    _validate(track, limits, backend, intervals)
+    say = progress or (lambda msg: None)
+    batched = jnp.ndim(formation.beam_length) == 1
+    if batched and backend != "optax":
+        raise ValueError("a batch of formations needs backend='optax' (CasADi solves one formation at a time)")
+    basis = _spline.basis(int(intervals), int(points_per_span))
+    length = float(track.length)
+    say("building the path table g(s) by autodiff")
+    build = jax.jit(lambda f: path_table(f, track, points=table_points, beta_f0=beta_f0))
+    table = jax.vmap(build)(formation) if batched else build(formation)
+    context = dict(
+        formation=formation,
+        track=track,
+        limits=limits,
+        basis=basis,
+        table_points=table_points,
+        beta_f0=beta_f0,
+        options=dict(options or {}),
+    )
+    t0 = time.perf_counter()
+    if backend == "casadi":
+        from jaxbeam._casadi_backend import solve
+
+        c0, d0 = _initial_guess(table, basis, length, limits)
+        say("solving the NLP with IPOPT")
+        c, duration, lam, iters, status, message = solve(table, basis, length, limits, c0, d0, options or {})
+    else:
+        from jaxbeam._optax_backend import solve
+
+        guess = (
+            [
+                _initial_guess(jax.tree.map(lambda x, i=i: x[i], table), basis, length, limits)
+                for i in range(formation.beam_length.shape[0])
+            ]
+            if batched
+            else [_initial_guess(table, basis, length, limits)]
+        )
+        say("solving by augmented Lagrangian with optax")
+        c, duration, lam, iters, status, message = solve(table, basis, length, limits, guess, batched, options or {})
+    elapsed = time.perf_counter() - t0
+    say("time-scaling and re-checking the limits")
+    return _finish(table, basis, limits, c, duration, lam, iters, status, message, backend, elapsed, batched, context)
+
+
+def _finish(table, basis, limits, c, duration, lam, iters, status, message, backend, elapsed, batched, context):
+    dense = _spline.basis(basis.spans, 10)
+
+    def one(tab, ci, di, st, msg):
+        ci, di, k = _time_scale(np.maximum(np.asarray(ci, float), 0.0), float(di), tab, basis, limits)
+        ci, di, k_dense = _time_scale(ci, di, tab, dense, limits)  # between the solver's check points too
+        viol = float(np.max(np.asarray(constraint_rows(jnp.asarray(ci), di, tab, dense, limits))))
+        if st == "converged" and backend == "casadi" and k > 1.01:  # optax's shapes are scaled by design
+            st, msg = "limits_violated", f"the solver's profile exceeded a limit by {100 * (k - 1):.1f}%; slowed"
+        prof, t, s, v = _sample(basis, ci, di)
+        return ci, di, viol, prof, t, s, v, st, msg
+
+    if not batched:
+        ci, di, viol, prof, t, s, v, st, msg = one(table, c, duration, status, message)
+        return OptimizeResult(di, st, msg, t, s, v, prof, ci, lam, viol, backend, iters, elapsed, context)
+    outs = [
+        one(jax.tree.map(lambda x, i=i: x[i], table), c[i], duration[i], status[i], message[i])
+        for i in range(len(status))
+    ]
+    cols = list(zip(*outs, strict=True))
+    stack = lambda xs: jnp.stack([jnp.asarray(x) for x in xs])  # noqa: E731
+    prof = jax.tree.map(lambda *x: jnp.stack(x), *cols[3])
+    return OptimizeResult(
+        np.array(cols[1]),
+        tuple(cols[7]),
+        tuple(cols[8]),
+        stack(cols[4]),
+        stack(cols[5]),
+        stack(cols[6]),
+        prof,
+        stack(cols[0]),
+        lam,
+        np.array(cols[2]),
+        backend,
+        iters,
+        elapsed,
+        context,
+    )
+
+
+def duration_gradient(result: OptimizeResult) -> Formation:
+    """d(minimum time)/d(geometry) of a single-formation result, as a :class:`Formation` of partials (s/m).
+
+    By the envelope theorem dT*/dθ = Σ_i λ_i ∂h_i/∂θ at the optimum, with θ entering through the path table
+    (differentiated by JAX through the rollout that builds it).
+    """
+    ctx = result.context
+    if np.ndim(result.duration) != 0:
+        raise ValueError("duration_gradient takes a single-formation result")
+    basis, limits = ctx["basis"], ctx["limits"]
+    c, duration = jnp.asarray(result.coeffs), float(result.duration)
+
+    def table(f):
+        return path_table(f, ctx["track"], points=ctx["table_points"], beta_f0=ctx["beta_f0"])
+
+    if result.backend == "optax":  # unconstrained min of T·k_τ: dT*/dθ = T*·∂ log k_τ/∂θ at the optimum
+        from jaxbeam._optax_backend import log_scaled_duration
+
+        length = float(ctx["track"].length)
+        t_end = float(ctx.get("options", {}).get("t_end", 2e-4))
+        grad = jax.grad(lambda f: log_scaled_duration(c / jnp.mean(c), table(f), basis, limits, length, t_end))
+        return jax.tree.map(lambda g: g * duration, grad(ctx["formation"]))
+    lam = jnp.asarray(result.multipliers)
+    return jax.grad(lambda f: lam @ constraint_rows(c, duration, table(f), basis, limits))(ctx["formation"])

@@ -1,0 +1,69 @@
+"""The path table of a formation on a track: wheel rates per unit path speed, and their s-derivatives.
+
+For forward motion (ṡ > 0) every velocity of the formation is linear in the path speed ṡ, because the inverse
+kinematics is linear in the twist and the twist is ṡ·(cos ψ, sin ψ, κ). Hence dβ_f/ds = β̇_f/ṡ depends on s and
+β_f only: the junction angles along the track, β_f(s), do not depend on the speed profile, and the wheel rates
+are α̇ = g(s)·ṡ with
+
+    α̈ = g'(s)·ṡ² + g(s)·s̈,        α⃛ = g''(s)·ṡ³ + 3·g'(s)·ṡ·s̈ + g(s)·s⃛.
+
+:func:`path_table` obtains β_f(s), g, g', g'' on a uniform s-grid by running :func:`jaxbeam.simulate` with a
+unit-speed "profile" s(t) = t, so g' and g'' are exact total derivatives by nested JVPs (no finite differences).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxbeam._pytree import pytree_dataclass
+from jaxbeam.profile import Profile
+from jaxbeam.rollout import simulate
+
+__all__ = ["PathTable", "path_table", "unit_speed_profile"]
+
+
+@pytree_dataclass
+class PathTable:
+    """``s`` (K,) m; ``g``, ``dg``, ``ddg`` (K, n, 2): α̇/ṡ in rad/m and its first two s-derivatives;
+    ``beta_f`` (K, n) rad."""
+
+    s: jax.Array
+    g: jax.Array
+    dg: jax.Array
+    ddg: jax.Array
+    beta_f: jax.Array
+
+    def at(self, s):
+        """Linear interpolation of (g, g', g'') at path positions ``s`` (P,): each (P, n, 2)."""
+        ds = self.s[1] - self.s[0]
+        x = jnp.clip(s / ds, 0.0, self.s.shape[0] - 1.0)
+        k = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, self.s.shape[0] - 2)
+        u = (x - k)[:, None, None]
+        return tuple(v[k] * (1 - u) + v[k + 1] * u for v in (self.g, self.dg, self.ddg))
+
+
+def unit_speed_profile(length) -> Profile:
+    """s(t) = t on [0, length]: a profile whose 'time' is arc length (speed 1 m/s).
+
+    The end is padded by 1e-9 relative so that the last station, n·ds, lies inside despite rounding.
+    """
+    length = jnp.asarray(length) * (1 + 1e-9)
+    zero = jnp.zeros_like(length)
+    coeffs = jnp.stack([zero, length, zero, zero, zero, zero, zero])[None]
+    return Profile(jnp.stack([zero, length]), coeffs)
+
+
+def path_table(formation, track, *, points: int = 2001, beta_f0=None) -> PathTable:
+    """β_f(s) and the wheel-rate gains g(s) = α̇/ṡ with g', g'' on ``points`` uniform stations along ``track``.
+
+    Differentiable in the formation (e.g. w.r.t. ``hitch_offset``) and ``vmap``-able over formations.
+    """
+    if points < 3:
+        raise ValueError(f"points={points} must be >= 3")
+    length = float(np.asarray(track.s0)[-1] + np.asarray(track.piece_length)[-1])  # concrete even under jit
+    n_steps = points - 1
+    ds = length / n_steps
+    traj = simulate(formation, track, unit_speed_profile(length), ds, beta_f0=beta_f0, n_steps=n_steps)
+    return PathTable(traj.s, traj.wheel_rates, traj.wheel_accel, traj.wheel_jerk, traj.beta_f)

@@ -1,0 +1,165 @@
+"""Time-optimal C2 profiles: limits on a dense re-check, C2, rest to rest, backends agree, toppra bound,
+batched optax, geometry gradients, bad input."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.integrate import cumulative_trapezoid
+
+import jaxbeam as jb
+from jaxbeam import optimize as opt
+from jaxbeam.path import path_table
+
+LIMITS = jb.WheelLimits(max_rate=8.0, max_accel=12.0)
+
+
+@pytest.fixture(scope="module")
+def track():
+    return jb.make_track(
+        [
+            jb.Straight(0.8),
+            jb.Corner(0.7, np.pi / 2, 0.3),
+            jb.Straight(0.6),
+            jb.Corner(0.8, -1.0, 0.3),
+            jb.Straight(0.5),
+        ]
+    )
+
+
+@pytest.fixture(scope="module")
+def formation():
+    return jb.Formation(beam_length=1.2, half_track=0.1, hitch_offset=0.15, wheel_radius=0.05)
+
+
+@pytest.fixture(scope="module")
+def solved(formation, track):
+    return {b: opt.time_optimal(formation, track, LIMITS, backend=b, intervals=240) for b in ("casadi", "optax")}
+
+
+def toppra_time(formation, track, limits, grid=800):
+    import toppra as ta
+    import toppra.algorithm as algo
+    import toppra.constraint as constraint
+
+    table = path_table(formation, track)
+    ss = np.asarray(table.s)
+    g = np.asarray(table.g).reshape(ss.size, -1)
+    path = ta.SplineInterpolator(ss, cumulative_trapezoid(g, ss, axis=0, initial=0))
+    dof = g.shape[1]
+    cons = [
+        constraint.JointVelocityConstraint(np.tile([-limits.max_rate, limits.max_rate], (dof, 1))),
+        constraint.JointAccelerationConstraint(np.tile([-limits.max_accel, limits.max_accel], (dof, 1))),
+    ]
+    inst = algo.TOPPRA(cons, path, gridpoints=np.linspace(0, ss[-1], grid + 1), parametrizer="ParametrizeConstAccel")
+    return float(inst.compute_trajectory(0, 0).duration)
+
+
+def test_speed_is_linear_beta_f_independent_of_profile(formation, track):
+    """The model's key property: β_f(s) is the same for any forward profile; α̇ = g(s)·ṡ."""
+    table = path_table(formation, track, points=8001)
+    for peak in (0.1, 0.3):
+        prof = jb.speed_profile(track, peak, max_accel=0.2)
+        traj = jb.simulate(formation, track, prof, dt=0.02)
+        inside = np.asarray(traj.s) < float(track.length) - 1e-6
+        beta = np.stack([np.interp(traj.s, table.s, table.beta_f[:, i]) for i in range(2)], -1)
+        np.testing.assert_allclose(traj.beta_f[inside], beta[inside], atol=2e-5)
+        gains = table.at(traj.s)[0]
+        np.testing.assert_allclose(traj.wheel_rates, gains * traj.speed[:, None, None], atol=5e-4)
+
+
+@pytest.mark.parametrize("backend", ["casadi", "optax"])
+def test_limits_hold_on_dense_recheck_rest_to_rest_c2(solved, formation, track, backend):
+    res = solved[backend]
+    assert res.status == "converged", res.message
+    dt = float(res.duration) / (10 * 3 * 240)  # 10x finer than the solver's check points
+    traj = jb.simulate(formation, track, res.profile, dt=dt)
+    assert float(jnp.max(jnp.abs(traj.wheel_rates))) <= LIMITS.max_rate * 1.01
+    assert float(jnp.max(jnp.abs(traj.wheel_accel))) <= LIMITS.max_accel * 1.01
+    np.testing.assert_allclose(traj.pose[-1, :2], track.position(track.length), atol=1e-6)
+    s, v, a = res.profile.at(jnp.array([0.0, float(res.duration)]))
+    np.testing.assert_allclose(v, 0, atol=1e-9)
+    np.testing.assert_allclose(a, 0, atol=1e-7)
+    d1 = jax.jit(jax.vmap(jax.grad(lambda t: res.profile.at(t)[1])))
+    d2 = jax.jit(jax.vmap(jax.grad(jax.grad(lambda t: res.profile.at(t)[1]))))
+    knots = res.profile.knots[1:-1]
+    for fn in (jax.jit(jax.vmap(lambda t: res.profile.at(t)[1])), d1, d2):  # speed, accel, jerk continuous
+        np.testing.assert_allclose(fn(knots - 1e-9), fn(knots + 1e-9), atol=1e-5)
+    assert res.max_violation <= 1e-9
+
+
+def test_backends_agree_and_never_beat_toppra(solved, formation, track):
+    tc, to = float(solved["casadi"].duration), float(solved["optax"].duration)
+    assert abs(tc - to) / tc < 0.01
+    bound = toppra_time(formation, track, LIMITS)
+    assert tc >= bound * (1 - 1e-3) and to >= bound * (1 - 1e-3)
+    assert tc <= bound * 1.02
+
+
+def test_jerk_limit_slows_and_holds(formation, track, solved):
+    limits = jb.WheelLimits(8.0, 12.0, max_jerk=40.0)
+    res = opt.time_optimal(formation, track, limits, backend="casadi", intervals=120)
+    assert res.status == "converged"
+    assert float(res.duration) > float(solved["casadi"].duration)
+    traj = jb.simulate(formation, track, res.profile, dt=float(res.duration) / 2400)
+    assert float(jnp.max(jnp.abs(traj.wheel_jerk))) <= 40.0 * 1.01
+
+
+def test_batched_optax_equals_per_formation(track):
+    fs = [jb.Formation(hitch_offset=h) for h in (0.08, 0.2)]
+    batch = opt.time_optimal(jb.stack(fs), track, LIMITS, backend="optax", intervals=60)
+    assert np.shape(batch.duration) == (2,) and batch.profile.knots.shape[0] == 2
+    for i, f in enumerate(fs):
+        one = opt.time_optimal(f, track, LIMITS, backend="optax", intervals=60)
+        np.testing.assert_allclose(batch.duration[i], one.duration, rtol=5e-4)  # same optimum, solver tolerance
+
+
+def test_duration_gradient_matches_finite_differences_of_casadi(formation, track, solved):
+    grad = opt.duration_gradient(solved["casadi"])
+    h = 2e-3
+
+    def duration(l3):
+        f = jb.Formation(beam_length=1.2, half_track=0.1, hitch_offset=l3, wheel_radius=0.05)
+        return float(opt.time_optimal(f, track, LIMITS, backend="casadi", intervals=240).duration)
+
+    fd = (duration(0.15 + h) - duration(0.15 - h)) / (2 * h)
+    np.testing.assert_allclose(float(grad.hitch_offset), fd, rtol=0.02, atol=1e-3)
+    g_opt = opt.duration_gradient(solved["optax"])
+    np.testing.assert_allclose(float(g_opt.hitch_offset), fd, rtol=0.15, atol=5e-3)
+
+
+def test_result_profile_is_accepted_by_simulate_and_samples(solved):
+    res = solved["casadi"]
+    assert res.t.shape == res.s.shape == res.speed.shape
+    assert res.s[-1] == pytest.approx(res.profile.distance)
+    assert isinstance(res.profile, jb.Profile)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "needle"),
+    [
+        (dict(max_rate=0.0, max_accel=1.0), "max_rate"),
+        (dict(max_rate=1.0, max_accel=-1.0), "max_accel"),
+        (dict(max_rate=1.0, max_accel=1.0, max_jerk=0.0), "max_jerk"),
+        (dict(max_rate=float("nan"), max_accel=1.0), "max_rate"),
+    ],
+)
+def test_bad_limits(kwargs, needle):
+    with pytest.raises(ValueError, match=needle):
+        jb.WheelLimits(**kwargs)
+
+
+def test_bad_optimiser_arguments(formation, track):
+    with pytest.raises(ValueError, match="backend"):
+        opt.time_optimal(formation, track, LIMITS, backend="scipy")
+    with pytest.raises(ValueError, match="WheelLimits"):
+        opt.time_optimal(formation, track, (8.0, 12.0))
+    with pytest.raises(ValueError, match="intervals"):
+        opt.time_optimal(formation, track, LIMITS, intervals=3)
+    with pytest.raises(ValueError, match="optax"):
+        opt.time_optimal(jb.stack([formation, formation]), track, LIMITS, backend="casadi")
+
+
+def test_non_convergence_is_reported(formation, track):
+    res = opt.time_optimal(formation, track, LIMITS, backend="casadi", intervals=60, options={"max_iter": 2})
+    assert res.status != "converged" and "did not converge" in res.message
