@@ -4,7 +4,7 @@ The public surface, in the order data flows through it:
 formation → dh → constraints → kinematics → track/profile → rollout → batch → optimize → plot/cli.
 """
 
-from jaxbeam import dh, paper
+from jaxbeam import dh, optimize, paper, path
 from jaxbeam.batch import SweepMetrics, sweep
 from jaxbeam.constraints import VelocityBasis, constraint_matrix, slip_velocities, velocity_basis
 from jaxbeam.formation import Formation, stack
@@ -57,7 +57,9 @@ __all__ = [
     "inverse_kinematics",
     "inverse_kinematics_global",
     "junction_to_global",
+    "optimize",
     "paper",
+    "path",
     "slip_velocities",
     "stack",
     "velocity_basis",

@@ -214,6 +214,49 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_optimize(args) -> int:
+    import jax.numpy as jnp
+
+    import jaxbeam as jb
+    from jaxbeam import optimize, plot
+    from jaxbeam._io import ensure_dir
+
+    out = ensure_dir(args.out)
+    sc = _scenario(args)
+    limits = jb.WheelLimits(args.max_rate, args.max_accel, args.max_jerk)
+    stages = []
+
+    def progress(message):
+        stages.append(message)
+        if not args.quiet:
+            print(f"[{len(stages)}/4] {message}", file=sys.stderr, flush=True)
+
+    res = optimize.time_optimal(
+        sc.formation, sc.track, limits, backend=args.backend, intervals=args.intervals, progress=progress
+    )
+    progress("re-simulating the optimal profile 10x finer")
+    traj = jb.simulate(sc.formation, sc.track, res.profile, dt=float(res.duration) / (30 * args.intervals))
+    paths = plot.optimisation_figures(traj, limits, out)
+    summary = {
+        "backend": args.backend,
+        "status": res.status,
+        "message": res.message,
+        "duration_s": float(res.duration),
+        "intervals": args.intervals,
+        "iterations": int(res.iterations),
+        "limits": {"max_rate": limits.max_rate, "max_accel": limits.max_accel, "max_jerk": limits.max_jerk},
+        "peak_wheel_rate_rad_s": float(jnp.max(jnp.abs(traj.wheel_rates))),
+        "peak_wheel_accel_rad_s2": float(jnp.max(jnp.abs(traj.wheel_accel))),
+        "peak_wheel_jerk_rad_s3": float(jnp.max(jnp.abs(traj.wheel_jerk))),
+        "peak_speed_m_s": float(jnp.max(traj.speed)),
+        "track_length_m": float(sc.track.length),
+    }
+    _json(out / "optimize.json", summary)
+    _csv(out / "profile.csv", ["t", "s", "speed"], np.stack([res.t, res.s, res.speed], 1))
+    print(f"{res.status}: minimum time {summary['duration_s']:.3f} s ({res.message}); wrote {len(paths) + 2} files")
+    return 0 if res.status == "converged" else 1
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jaxbeam", description="Kinematics of robot formations carrying a beam.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -235,12 +278,14 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--chunk", type=int, default=256, help="formations per compiled batch (default 256)")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.set_defaults(func=cmd_sweep)
-    try:
-        from jaxbeam.optimize import add_cli
-
-        add_cli(sub, common)
-    except ImportError:  # pragma: no cover - optimiser module absent
-        pass
+    op = sub.add_parser("optimize", parents=[common], help="time-optimal C2 profile under wheel limits")
+    op.add_argument("--max-rate", type=float, required=True, help="wheel-rate limit, rad/s")
+    op.add_argument("--max-accel", type=float, required=True, help="wheel-acceleration limit, rad/s²")
+    op.add_argument("--max-jerk", type=float, help="optional wheel-jerk limit, rad/s³")
+    op.add_argument("--backend", choices=("casadi", "optax"), default="casadi")
+    op.add_argument("--intervals", type=int, default=200, help="spline spans of the optimisation grid")
+    op.add_argument("--quiet", action="store_true", help="no progress display")
+    op.set_defaults(func=cmd_optimize)
     return parser
 
 

@@ -15,7 +15,7 @@ from matplotlib.patches import Polygon  # noqa: E402
 
 from jaxbeam._io import atomic_path  # noqa: E402
 
-__all__ = ["animate", "heatmap", "paper_figures"]
+__all__ = ["animate", "heatmap", "optimisation_figures", "paper_figures"]
 
 BODY_LENGTH, BODY_WIDTH = 0.33, 0.279  # AmigoBot footprint, m
 
@@ -186,3 +186,29 @@ def heatmap(x, y, z, out_path, *, xlabel, ylabel, title, limit=None):
     ax.set_title(title)
     fig.tight_layout()
     return _save(fig, out_path)
+
+
+def optimisation_figures(traj, limits, out_dir):
+    """Speed profile of M and wheel rates per robot with the limit lines. Returns the paths written."""
+    out = Path(out_dir)
+    t = np.asarray(traj.t)
+    paths = [
+        _line_figure(
+            t, [("v_M", np.asarray(traj.speed))], "v [m/s]", "Time-optimal speed of M", out / "optimal_speed.png"
+        )
+    ]
+    rates = np.asarray(traj.wheel_rates)
+    for i in range(rates.shape[1]):
+        fig, ax = plt.subplots(figsize=(6, 3.2))
+        ax.plot(t, rates[:, i, 0], label="wheel B")
+        ax.plot(t, rates[:, i, 1], label="wheel C")
+        for sign in (-1, 1):
+            ax.axhline(sign * limits.max_rate, color="r", ls="--", lw=1)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("α̇ [rad/s]")
+        ax.set_title(f"Robot {i + 1}: wheel rates and the limit ±{limits.max_rate:g} rad/s")
+        ax.legend()
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        paths.append(_save(fig, out / f"optimal_wheel_rates_robot{i + 1}.png"))
+    return paths

@@ -1,0 +1,93 @@
+"""Time-optimal profiles: duration and solve time per backend vs toppra, same process, over a grid of limits;
+CasADi at 500 intervals; batched optax over 256 formations vs 256 sequential toppra solves.
+
+Solver set-up (CasADi's symbolic NLP build, XLA compilation) is reported apart from solve time.
+Run: ``python benchmarks/optimize.py [--batch 256]``. Prints JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import numpy as np  # noqa: E402
+from _common import device_info, emit  # noqa: E402
+from scipy.integrate import cumulative_trapezoid  # noqa: E402
+
+import jaxbeam as jb  # noqa: E402
+from jaxbeam import optimize as opt  # noqa: E402
+from jaxbeam.path import path_table  # noqa: E402
+
+
+def toppra_solve(table, limits, grid=500):
+    import toppra as ta
+    import toppra.algorithm as algo
+    import toppra.constraint as constraint
+
+    ss = np.asarray(table.s)
+    g = np.asarray(table.g).reshape(ss.size, -1)
+    t0 = time.perf_counter()
+    path = ta.SplineInterpolator(ss, cumulative_trapezoid(g, ss, axis=0, initial=0))
+    dof = g.shape[1]
+    cons = [
+        constraint.JointVelocityConstraint(np.tile([-limits.max_rate, limits.max_rate], (dof, 1))),
+        constraint.JointAccelerationConstraint(np.tile([-limits.max_accel, limits.max_accel], (dof, 1))),
+    ]
+    inst = algo.TOPPRA(cons, path, gridpoints=np.linspace(0, ss[-1], grid + 1), parametrizer="ParametrizeConstAccel")
+    duration = float(inst.compute_trajectory(0, 0).duration)
+    return duration, time.perf_counter() - t0
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--batch", type=int, default=256)
+    parser.add_argument("--intervals", type=int, default=200)
+    args = parser.parse_args(argv)
+    track = jb.corner_track()
+    f = jb.Formation()
+    table = path_table(f, track)
+    out = {"benchmark": "optimize", **device_info(), "intervals": args.intervals, "grid": []}
+    warm = {}
+    for backend in ("casadi", "optax"):  # set-up: build / compile once
+        t0 = time.perf_counter()
+        opt.time_optimal(f, track, jb.WheelLimits(10.0, 20.0), backend=backend, intervals=args.intervals)
+        warm[backend] = time.perf_counter() - t0
+    out["first_call_s"] = warm
+    for rate in (6.0, 10.0, 14.0):
+        for accel in (10.0, 20.0):
+            limits = jb.WheelLimits(rate, accel)
+            row = {"max_rate": rate, "max_accel": accel}
+            row["toppra_s"], row["toppra_solve_s"] = toppra_solve(table, limits)
+            for backend in ("casadi", "optax"):
+                res = opt.time_optimal(f, track, limits, backend=backend, intervals=args.intervals)
+                row[f"{backend}_s"], row[f"{backend}_solve_s"] = float(res.duration), res.solve_time_s
+                row[f"{backend}_over_toppra"] = float(res.duration) / row["toppra_s"] - 1
+            out["grid"].append(row)
+    limits = jb.WheelLimits(10.0, 20.0)
+    opt.time_optimal(f, track, limits, backend="casadi", intervals=500)  # build the 500-interval NLP
+    res = opt.time_optimal(f, track, limits, backend="casadi", intervals=500)
+    out["casadi_500_intervals"] = {"solve_s": res.solve_time_s, "duration_s": float(res.duration), "target_s": 2.0}
+    hs = np.linspace(0.05, 0.3, args.batch)
+    fs = jb.stack([jb.Formation(hitch_offset=h) for h in hs])
+    tables = [path_table(jb.Formation(hitch_offset=h), track) for h in hs]
+    t0 = time.perf_counter()
+    top = [toppra_solve(t, limits) for t in tables]
+    out_top = time.perf_counter() - t0
+    opt.time_optimal(jb.stack([jb.Formation()] * args.batch), track, limits, backend="optax", intervals=args.intervals)
+    res = opt.time_optimal(fs, track, limits, backend="optax", intervals=args.intervals)
+    out["batched"] = {
+        "batch": args.batch,
+        "optax_solve_s": res.solve_time_s,
+        "toppra_sequential_s": out_top,
+        "toppra_solve_only_s": float(sum(t[1] for t in top)),
+        "max_optax_over_toppra": float(np.max(np.asarray(res.duration) / np.array([t[0] for t in top]) - 1)),
+    }
+    emit(out)
+
+
+if __name__ == "__main__":
+    main()
