@@ -17,6 +17,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxbeam import _checks
+from jaxbeam._numerics import safe_norm
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.formation import Formation
 from jaxbeam.integrators import resolve
@@ -38,7 +39,7 @@ class SweepMetrics:
     Attributes:
         peak_wheel_rate: max |α̇| over wheels and time, rad/s. peak_wheel_accel: max |α̈|, rad/s².
         peak_wheel_jerk: max |α⃛|, rad/s³ (NaN unless the limits bound jerk or ``jerk=True``).
-        peak_beta_f: max |β_f|, rad. max_drift: max distance of the FK-emulated M from the commanded M, m.
+        peak_beta_f: max |β_f| wrapped to (−π, π], rad. max_drift: max distance of the FK-emulated M from the commanded M, m.
         max_residual: max FK rigidity residual of the commanded wheel rates, m/s.
         min_forward_speed: min over robots and time of the axle's forward speed, m/s (< 0: a robot reverses).
         jackknife_time: first time |β_f| exceeds 90°, s (inf if never).
@@ -78,13 +79,13 @@ def _metrics_one(formation, track, profile, beta_f0, dt, limits, n_steps, integr
             (w, acc), jrk = derivatives(t, y[0], 1), jnp.nan
         pose_cmd, _ = beam_motion(track, profile, t)
         _, _, res = forward_kinematics(formation, y[1], y[2], w)
-        peak_beta = jnp.max(jnp.abs(y[0]))
+        peak_beta = jnp.max(jnp.abs(jnp.arctan2(jnp.sin(y[0]), jnp.cos(y[0]))))  # wrapped to (-π, π]
         new = SweepMetrics(
             jnp.maximum(m.peak_wheel_rate, jnp.max(jnp.abs(w))),
             jnp.maximum(m.peak_wheel_accel, jnp.max(jnp.abs(acc))),
             jnp.maximum(m.peak_wheel_jerk, jrk) if jerk else m.peak_wheel_jerk,
             jnp.maximum(m.peak_beta_f, peak_beta),
-            jnp.maximum(m.max_drift, jnp.linalg.norm(y[1][:2] - pose_cmd[:2])),
+            jnp.maximum(m.max_drift, safe_norm(y[1][:2] - pose_cmd[:2])),
             jnp.maximum(m.max_residual, res),
             jnp.minimum(m.min_forward_speed, jnp.min(r * (w[:, 0] + w[:, 1]) / 2)),
             jnp.where(jnp.isinf(m.jackknife_time) & (peak_beta > JACKKNIFE_BOUND), t, m.jackknife_time),

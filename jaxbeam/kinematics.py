@@ -16,6 +16,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from jaxbeam import _checks
+from jaxbeam._numerics import safe_sqrt
 from jaxbeam.constraints import contact_rates
 from jaxbeam.formation import Formation
 
@@ -27,12 +28,6 @@ __all__ = [
     "inverse_kinematics_global",
     "junction_to_global",
 ]
-
-
-def _safe_norm(sq):
-    """sqrt with a zero (not NaN) gradient at 0 — the double-where trick."""
-    positive = sq > 0
-    return jnp.where(positive, jnp.sqrt(jnp.where(positive, sq, 1.0)), 0.0)
 
 
 def inverse_kinematics(formation: Formation, pose, beta_f, twist):
@@ -134,7 +129,7 @@ def forward_kinematics(formation: Formation, pose, beta_f, wheel_rates):
     moved = tuple(c[a] + sum(jac[k][a] * twist[k] for k in range(3)) for a in range(2))
     beta_f_dot = -_robot_dot(g, moved) / gg
     slip = _minus_along(moved, g, -beta_f_dot)
-    return jnp.stack(twist), beta_f_dot, _safe_norm(jnp.sum(_robot_dot(slip, slip)))
+    return jnp.stack(twist), beta_f_dot, safe_sqrt(jnp.sum(_robot_dot(slip, slip)))
 
 
 def junction_to_global(pose, beta_f):

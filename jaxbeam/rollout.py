@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam import _checks
+from jaxbeam._numerics import safe_norm
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.formation import Formation
 from jaxbeam.integrators import resolve
@@ -210,7 +211,7 @@ def _emulate(formation, traj, integrator):
 
     y0 = State(traj.pose[0], traj.beta_f[0], traj.wheel_angles[0])
     _, (states, residual) = jax.lax.scan(body, y0, jnp.arange(traj.t.shape[0]))
-    drift = jnp.linalg.norm(states.pose[:, :2] - traj.pose[:, :2], axis=-1)
+    drift = safe_norm(states.pose[:, :2] - traj.pose[:, :2])
     return Emulation(traj.t, states.pose, states.beta_f, states.wheel_angles, residual, drift, jnp.max(drift))
 
 

@@ -3,8 +3,8 @@
 When the beam drags a hitch point backwards relative to its robot (the robot's axle moves backwards), the
 junction angle β_f behaves like a trailer pushed in reverse: its dynamics are unstable and |β_f| grows until
 the robot folds against the beam (a jackknife). :func:`assess` reports both: a robot whose forward speed
-r·(α̇_B + α̇_C)/2 drops below ``-speed_tol`` is *reversing*; |β_f| above ``beta_bound`` (default 90°) is a
-*jackknife*.
+r·(α̇_B + α̇_C)/2 drops below ``-speed_tol`` is *reversing*; |β_f| (wrapped to (−180°, 180°]) above ``beta_bound`` (default 90°)
+is a *jackknife*.
 """
 
 from __future__ import annotations
@@ -59,7 +59,8 @@ def assess(formation, traj, *, beta_bound: float = math.pi / 2, speed_tol: float
     r = formation.wheel_radius
     forward = r * (traj.wheel_rates[..., 0] + traj.wheel_rates[..., 1]) / 2  # (N, n)
     reverse = jnp.any(forward < -speed_tol, axis=-1)
-    folded = jnp.any(jnp.abs(traj.beta_f) > beta_bound, axis=-1)
+    wrapped = jnp.arctan2(jnp.sin(traj.beta_f), jnp.cos(traj.beta_f))  # a robot that swung round is aligned again
+    folded = jnp.any(jnp.abs(wrapped) > beta_bound, axis=-1)
     finite = bool(jnp.all(jnp.isfinite(traj.wheel_rates)) & jnp.all(jnp.isfinite(traj.beta_f)))
     return Assessment(
         reversing=bool(jnp.any(reverse)),

@@ -139,3 +139,13 @@ def test_console_script_help_and_error_without_traceback(tmp_path):
     )
     assert bad.returncode == 2
     assert "Traceback" not in bad.stderr and bad.stderr.count("\n") == 1 and "dt" in bad.stderr
+
+
+def test_reversing_robot_warns_and_summary_says_so(tmp_path, capsys):
+    cfg = tmp_path / "reverse.toml"
+    cfg.write_text(SHORT.replace("dt = 0.05", "dt = 0.05\nbeta_f0 = [0.0, 3.0]"))
+    assert main(["simulate", "--config", str(cfg), "--out", str(tmp_path / "o"), "--no-animation"]) == 0
+    err = capsys.readouterr().err
+    assert "backwards" in err and "jackknife" in err
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["reversing"] is True and summary["jackknife"] is True

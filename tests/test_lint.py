@@ -10,9 +10,16 @@ import pytest
 ROOT = pathlib.Path(__file__).parent.parent
 
 
-@pytest.mark.skipif(shutil.which("ruff") is None and subprocess.run(
-    [sys.executable, "-m", "ruff", "--version"], capture_output=True).returncode != 0, reason="ruff not installed")
+@pytest.mark.skipif(
+    shutil.which("ruff") is None
+    and subprocess.run([sys.executable, "-m", "ruff", "--version"], capture_output=True).returncode != 0,
+    reason="ruff not installed",
+)
 def test_ruff_check():
-    out = subprocess.run([sys.executable, "-m", "ruff", "check", "jaxbeam", "tests", "benchmarks", "notebooks"],
-                         cwd=ROOT, capture_output=True, text=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "ruff", "check", "jaxbeam", "tests", "benchmarks", "notebooks"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     assert out.returncode == 0, out.stdout[-3000:]

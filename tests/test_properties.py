@@ -98,3 +98,18 @@ def test_vmap_over_formations_equals_loop(fs, scene):
         w, bd = ik(f, pose, beta_f, twist)
         np.testing.assert_allclose(wb[i], w, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(bdb[i], bd, rtol=1e-12, atol=1e-12)
+
+
+@given(scenes())
+def test_float32_results_close_to_float64_and_finite(scene):
+    f, pose, beta_f, twist = scene
+    f32 = jax.tree.map(lambda x: x.astype(jnp.float32), f)
+    w64, bd64 = ik(f, pose, beta_f, twist)
+    w32, bd32 = ik(f32, pose.astype(jnp.float32), beta_f.astype(jnp.float32), twist.astype(jnp.float32))
+    assert w32.dtype == jnp.float32 and np.all(np.isfinite(w32)) and np.all(np.isfinite(bd32))
+    scale = 1 + float(jnp.max(jnp.abs(w64)))
+    np.testing.assert_allclose(w32, w64, atol=2e-4 * scale)
+    np.testing.assert_allclose(bd32, bd64, atol=2e-4 * (1 + float(jnp.max(jnp.abs(bd64)))))
+    tw32, _, res32 = fk(f32, pose.astype(jnp.float32), beta_f.astype(jnp.float32), w32)
+    assert np.all(np.isfinite(tw32)) and np.isfinite(res32)
+    np.testing.assert_allclose(tw32, twist, atol=2e-4 * scale)

@@ -1,0 +1,61 @@
+"""jax.grad exactly at the singular or degenerate configurations the model meets stays finite."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxbeam as jb
+
+
+def _finite(tree):
+    return all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(tree))
+
+
+@pytest.mark.parametrize("phi", [0.0, np.pi, -np.pi, 2 * np.pi, np.pi / 2])
+@pytest.mark.parametrize("beta", [0.0, np.pi / 2])
+def test_kinematics_gradients_at_multiples_of_pi_and_aligned_robots(phi, beta):
+    pose, beta_f = jnp.array([0.0, 0.0, phi]), jnp.full(2, beta)  # robots exactly aligned with each other
+
+    def loss(pose, beta_f, twist, l3):
+        f = jb.Formation(hitch_offset=l3)
+        w, bd = jb.inverse_kinematics(f, pose, beta_f, twist)
+        tw, bd2, res = jb.forward_kinematics(f, pose, beta_f, w)
+        return jnp.sum(w**2) + jnp.sum(bd) + jnp.sum(tw) + res + jnp.sum(bd2)
+
+    for twist in (jnp.zeros(3), jnp.array([0.2, 0.0, 0.0])):  # at rest and straight ahead (residual exactly 0)
+        assert _finite(jax.grad(loss, argnums=(0, 1, 2, 3))(pose, beta_f, twist, 0.1))
+
+
+def test_rollout_gradients_on_straights_and_at_zero_speed():
+    track = jb.make_track([jb.Straight(0.6), jb.Corner(0.5, 0.8, 0.2), jb.Straight(0.3)])  # kappa = 0 pieces
+    prof = jb.speed_profile(track, 0.2, max_accel=0.2)
+
+    def peak(l3, l1):
+        f = jb.Formation(hitch_offset=l3, half_track=l1)
+        traj = jb.simulate(f, track, prof, dt=0.1)
+        return jnp.max(jnp.abs(traj.wheel_rates)) + jnp.sum(traj.wheel_rates[0]) + jnp.max(traj.wheel_jerk)
+
+    assert _finite(jax.grad(peak, argnums=(0, 1))(0.1, 0.09))
+
+    def drift(l3):
+        f = jb.Formation(hitch_offset=l3)
+        return jb.emulate(f, jb.simulate(f, track, prof, dt=0.1)).drift[0]  # exactly 0 at t = 0
+
+    assert _finite(jax.grad(drift)(0.1))
+
+
+def test_profile_and_track_gradients_at_rest_and_joins():
+    track = jb.corner_track()
+    prof = jb.speed_profile(track)
+    for t in (0.0, float(prof.knots[1]), float(prof.duration)):
+        assert _finite(jax.grad(lambda t: prof.at(t)[1])(t))
+        assert _finite(jax.grad(jax.grad(lambda t: prof.at(t)[0]))(t))
+    for s in (0.0, float(track.s0[1]), float(track.length)):
+        assert _finite(jax.grad(lambda s: jnp.sum(track.position(s)) + track.heading(s))(s))
+
+
+def test_duration_gradient_is_finite():
+    track = jb.make_track([jb.Straight(0.6), jb.Corner(0.5, 1.0, 0.2)])
+    res = jb.optimize.time_optimal(jb.Formation(), track, jb.WheelLimits(8.0, 12.0), intervals=40)
+    assert _finite(jb.optimize.duration_gradient(res))
