@@ -39,7 +39,8 @@ class SweepMetrics:
     Attributes:
         peak_wheel_rate: max |α̇| over wheels and time, rad/s. peak_wheel_accel: max |α̈|, rad/s².
         peak_wheel_jerk: max |α⃛|, rad/s³ (NaN unless the limits bound jerk or ``jerk=True``).
-        peak_beta_f: max |β_f| wrapped to (−π, π], rad. max_drift: max distance of the FK-emulated M from the commanded M, m.
+        peak_beta_f: max |β_f| wrapped to (−π, π], rad.
+        max_drift: max distance of the FK-emulated M from the commanded M, m.
         max_residual: max FK rigidity residual of the commanded wheel rates, m/s.
         min_forward_speed: min over robots and time of the axle's forward speed, m/s (< 0: a robot reverses).
         jackknife_time: first time |β_f| exceeds 90°, s (inf if never).

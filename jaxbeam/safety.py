@@ -3,8 +3,8 @@
 When the beam drags a hitch point backwards relative to its robot (the robot's axle moves backwards), the
 junction angle β_f behaves like a trailer pushed in reverse: its dynamics are unstable and |β_f| grows until
 the robot folds against the beam (a jackknife). :func:`assess` reports both: a robot whose forward speed
-r·(α̇_B + α̇_C)/2 drops below ``-speed_tol`` is *reversing*; |β_f| (wrapped to (−180°, 180°]) above ``beta_bound`` (default 90°)
-is a *jackknife*.
+r·(α̇_B + α̇_C)/2 drops below ``-speed_tol`` is *reversing*; |β_f| (wrapped to (−180°, 180°]) above
+``beta_bound`` (default 90°) is a *jackknife*.
 """
 
 from __future__ import annotations
