@@ -16,29 +16,15 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 from _common import device_info, emit  # noqa: E402
-from scipy.integrate import cumulative_trapezoid  # noqa: E402
 
 import jaxbeam as jb  # noqa: E402
 from jaxbeam import optimize as opt  # noqa: E402
-from jaxbeam.path import path_table  # noqa: E402
+from jaxbeam.path import path_table, toppra_lower_bound  # noqa: E402
 
 
 def toppra_solve(table, limits, grid=500):
-    import toppra as ta
-    import toppra.algorithm as algo
-    import toppra.constraint as constraint
-
-    ss = np.asarray(table.s)
-    g = np.asarray(table.g).reshape(ss.size, -1)
     t0 = time.perf_counter()
-    path = ta.SplineInterpolator(ss, cumulative_trapezoid(g, ss, axis=0, initial=0))
-    dof = g.shape[1]
-    cons = [
-        constraint.JointVelocityConstraint(np.tile([-limits.max_rate, limits.max_rate], (dof, 1))),
-        constraint.JointAccelerationConstraint(np.tile([-limits.max_accel, limits.max_accel], (dof, 1))),
-    ]
-    inst = algo.TOPPRA(cons, path, gridpoints=np.linspace(0, ss[-1], grid + 1), parametrizer="ParametrizeConstAccel")
-    duration = float(inst.compute_trajectory(0, 0).duration)
+    duration = toppra_lower_bound(table, limits, grid=grid)
     return duration, time.perf_counter() - t0
 
 

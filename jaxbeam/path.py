@@ -21,7 +21,7 @@ from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.profile import Profile
 from jaxbeam.rollout import simulate
 
-__all__ = ["PathTable", "path_table", "unit_speed_profile"]
+__all__ = ["PathTable", "path_table", "toppra_lower_bound", "unit_speed_profile"]
 
 
 @pytree_dataclass
@@ -67,3 +67,26 @@ def path_table(formation, track, *, points: int = 2001, beta_f0=None) -> PathTab
     ds = length / n_steps
     traj = simulate(formation, track, unit_speed_profile(length), ds, beta_f0=beta_f0, n_steps=n_steps)
     return PathTable(traj.s, traj.wheel_rates, traj.wheel_accel, traj.wheel_jerk, traj.beta_f)
+
+
+def toppra_lower_bound(table: PathTable, limits, *, grid: int = 500) -> float:
+    """toppra's minimum time for the same path and rate/acceleration limits (it bounds no jerk, so it is a lower
+    bound for any C2 profile). The wheel angles α(s) = ∫g ds are the 'joints'. Needs ``toppra`` (test extra)."""
+    try:
+        import toppra as ta
+        import toppra.algorithm as algo
+        import toppra.constraint as constraint
+    except ImportError as err:  # pragma: no cover - toppra is a test/benchmark dependency
+        raise ImportError("toppra_lower_bound needs toppra: pip install 'jaxbeam[test]'") from err
+    from scipy.integrate import cumulative_trapezoid
+
+    ss = np.asarray(table.s, float)
+    g = np.asarray(table.g, float).reshape(ss.size, -1)
+    path = ta.SplineInterpolator(ss, cumulative_trapezoid(g, ss, axis=0, initial=0))
+    dof = g.shape[1]
+    cons = [
+        constraint.JointVelocityConstraint(np.tile([-limits.max_rate, limits.max_rate], (dof, 1))),
+        constraint.JointAccelerationConstraint(np.tile([-limits.max_accel, limits.max_accel], (dof, 1))),
+    ]
+    inst = algo.TOPPRA(cons, path, gridpoints=np.linspace(0, ss[-1], grid + 1), parametrizer="ParametrizeConstAccel")
+    return float(inst.compute_trajectory(0, 0).duration)

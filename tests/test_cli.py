@@ -129,7 +129,7 @@ def test_unwritable_output_and_missing_config(tmp_path, capsys):
 
 
 def test_console_script_help_and_error_without_traceback(tmp_path):
-    for cmd in ([], ["simulate"], ["sweep"]):
+    for cmd in ([], ["simulate"], ["sweep"], ["optimize"]):
         out = subprocess.run([sys.executable, "-m", "jaxbeam.cli", *cmd, "--help"], capture_output=True, text=True)
         assert out.returncode == 0 and "usage" in out.stdout
     bad = subprocess.run(

@@ -34,7 +34,7 @@ def test_rollout_gradients_on_straights_and_at_zero_speed():
     def peak(l3, l1):
         f = jb.Formation(hitch_offset=l3, half_track=l1)
         traj = jb.simulate(f, track, prof, dt=0.1)
-        return jnp.max(jnp.abs(traj.wheel_rates)) + jnp.sum(traj.wheel_rates[0]) + jnp.max(traj.wheel_jerk)
+        return jnp.max(jnp.abs(traj.wheel_rates)) + jnp.sum(traj.wheel_rates[0]) + jnp.sum(traj.wheel_accel[0])
 
     assert _finite(jax.grad(peak, argnums=(0, 1))(0.1, 0.09))
 

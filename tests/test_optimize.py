@@ -5,11 +5,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scipy.integrate import cumulative_trapezoid
 
 import jaxbeam as jb
 from jaxbeam import optimize as opt
-from jaxbeam.path import path_table
+from jaxbeam.path import path_table, toppra_lower_bound
 
 LIMITS = jb.WheelLimits(max_rate=8.0, max_accel=12.0)
 
@@ -38,21 +37,7 @@ def solved(formation, track):
 
 
 def toppra_time(formation, track, limits, grid=800):
-    import toppra as ta
-    import toppra.algorithm as algo
-    import toppra.constraint as constraint
-
-    table = path_table(formation, track)
-    ss = np.asarray(table.s)
-    g = np.asarray(table.g).reshape(ss.size, -1)
-    path = ta.SplineInterpolator(ss, cumulative_trapezoid(g, ss, axis=0, initial=0))
-    dof = g.shape[1]
-    cons = [
-        constraint.JointVelocityConstraint(np.tile([-limits.max_rate, limits.max_rate], (dof, 1))),
-        constraint.JointAccelerationConstraint(np.tile([-limits.max_accel, limits.max_accel], (dof, 1))),
-    ]
-    inst = algo.TOPPRA(cons, path, gridpoints=np.linspace(0, ss[-1], grid + 1), parametrizer="ParametrizeConstAccel")
-    return float(inst.compute_trajectory(0, 0).duration)
+    return toppra_lower_bound(path_table(formation, track), limits, grid=grid)
 
 
 def test_speed_is_linear_beta_f_independent_of_profile(formation, track):
@@ -163,3 +148,27 @@ def test_bad_optimiser_arguments(formation, track):
 def test_non_convergence_is_reported(formation, track):
     res = opt.time_optimal(formation, track, LIMITS, backend="casadi", intervals=60, options={"max_iter": 2})
     assert res.status != "converged" and "did not converge" in res.message
+
+
+def test_stretch_and_duration_below_minimum(solved):
+    res = solved["casadi"]
+    slow = opt.stretch(res, float(res.duration) * 1.5)
+    assert float(slow.duration) == pytest.approx(float(res.duration) * 1.5)
+    with pytest.raises(ValueError, match=r"below the minimum time \d+\.\d+ s"):
+        opt.stretch(res, float(res.duration) * 0.5)
+
+
+@pytest.mark.slow
+def test_fixed_time_tracking_cuts_the_corner_within_limits():
+    track = jb.make_track([jb.Straight(1.0), jb.Corner(0.8, np.pi / 2, 0.3), jb.Straight(1.0)])
+    f, limits = jb.Formation(), jb.WheelLimits(10.0, 20.0)
+    exact = opt.fixed_time(f, track, limits, 12.0)
+    assert exact.status == "exact" and exact.max_error < 1e-6
+    short = opt.fixed_time(f, track, limits, 0.94 * exact.minimum_time)
+    assert short.status == "converged", short.message
+    assert short.max_violation <= 0.01
+    assert 0 < short.max_error < 0.5
+    np.testing.assert_allclose(short.pose[-1, :2], track.position(track.length), atol=1e-9)  # ends at the end
+    np.testing.assert_allclose(short.twist[-1], 0.0, atol=1e-9)  # at rest
+    with pytest.raises(ValueError, match="optax"):
+        opt.fixed_time(f, track, limits, 5.0, backend="casadi")
