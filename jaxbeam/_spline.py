@@ -9,7 +9,6 @@ s = T·(S c), v = B0 c, s̈ = (B1 c)/T, s⃛ = (B2 c)/T², and the distance T·(
 from __future__ import annotations
 
 import dataclasses
-import functools
 
 import numpy as np
 from scipy.interpolate import BSpline
@@ -31,17 +30,6 @@ class SplineBasis:
     B2: np.ndarray
     w: np.ndarray
 
-    @functools.cached_property
-    def _bands(self):
-        out = {name: _band(getattr(self, name)) for name in ("B0", "B1", "B2")}
-        out["dS"] = _band(np.diff(self.S, axis=0))
-        return out
-
-    def band(self, name: str):
-        """(idx, vals) of shape (rows, k): the few non-zeros of each row of matrix ``name`` (B0, B1, B2 or
-        dS = diff(S)), so products with c are gathers, O(P) instead of O(P·M)."""
-        return self._bands[name]
-
     def __hash__(self):  # static configuration for jit: identified by its grid
         return hash((self.spans, self.tau.size))
 
@@ -51,17 +39,6 @@ class SplineBasis:
     @property
     def n_free(self) -> int:
         return self.B0.shape[1]
-
-
-def _band(matrix):
-    mask = np.abs(matrix) > 1e-15
-    k = max(1, int(mask.sum(1).max()))
-    idx = np.zeros((matrix.shape[0], k), dtype=np.int32)
-    vals = np.zeros((matrix.shape[0], k))
-    for r in range(matrix.shape[0]):
-        cols = np.nonzero(mask[r])[0]
-        idx[r, : cols.size], vals[r, : cols.size] = cols, matrix[r, cols]
-    return idx, vals
 
 
 def _knots(spans):

@@ -25,11 +25,10 @@ from jaxbeam.kinematics import forward_kinematics
 from jaxbeam.limits import WheelLimits
 from jaxbeam.profile import Profile
 from jaxbeam.rollout import _flow, beam_motion, n_steps_for
+from jaxbeam.safety import JACKKNIFE_BOUND
 from jaxbeam.track import Track
 
 __all__ = ["SweepMetrics", "sweep"]
-
-JACKKNIFE_BOUND = math.pi / 2  # |β_f| above 90° is reported as a jackknife
 
 
 @pytree_dataclass

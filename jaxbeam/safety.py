@@ -15,7 +15,9 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["Assessment", "assess"]
+__all__ = ["JACKKNIFE_BOUND", "Assessment", "assess"]
+
+JACKKNIFE_BOUND = math.pi / 2  # default: |β_f| above 90° is reported as a jackknife
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,7 +56,7 @@ def _first(mask, t):
     return float(np.asarray(t)[np.argmax(mask)]) if mask.any() else None
 
 
-def assess(formation, traj, *, beta_bound: float = math.pi / 2, speed_tol: float = 1e-9) -> Assessment:
+def assess(formation, traj, *, beta_bound: float = JACKKNIFE_BOUND, speed_tol: float = 1e-9) -> Assessment:
     """Checks a :class:`~jaxbeam.rollout.Trajectory` for reversing robots, jackknifing and non-finite values."""
     r = formation.wheel_radius
     forward = r * (traj.wheel_rates[..., 0] + traj.wheel_rates[..., 1]) / 2  # (N, n)
