@@ -30,7 +30,15 @@ from jaxbeam.path import PathTable, path_table
 from jaxbeam.profile import Profile
 from jaxbeam.track import Track
 
-__all__ = ["OptimizeResult", "constraint_rows", "duration_gradient", "fixed_time", "stretch", "time_optimal"]
+__all__ = [
+    "OptimizeResult",
+    "TrackingResult",
+    "constraint_rows",
+    "duration_gradient",
+    "fixed_time",
+    "stretch",
+    "time_optimal",
+]
 
 _BACKENDS = ("casadi", "optax")
 
@@ -305,99 +313,4 @@ def stretch(result: OptimizeResult, duration: float) -> Profile:
     return _spline.to_profile(result.context["basis"].spans, c, duration)
 
 
-def fixed_time(
-    formation: Formation,
-    track: Track,
-    limits: WheelLimits,
-    duration: float,
-    backend: str = "optax",
-    *,
-    spans: int = 24,
-    steps: int = 200,
-    options: dict | None = None,
-):
-    """Commands the beam for a fixed ``duration``: exactly along the track when the limits allow it, else as
-    close to the track as the (penalised) limits allow, ending at rest at the track's end.
-
-    Args:
-        formation: one formation. track, limits: as for :func:`time_optimal`. duration: T, s (> 0).
-        backend: ``"optax"`` (augmented Lagrangian through the ``lax.scan`` rollout). spans: B-spline spans of
-            the commanded motion. steps: RK4 steps of the rollout. options: ``outer``, ``inner``, ``lr``.
-
-    Returns:
-        A :class:`jaxbeam.tracking.TrackingResult` with the tracking error.
-    """
-    from jaxbeam import tracking
-    from jaxbeam._checks import positive
-
-    duration = positive("duration", duration, "a duration in seconds")
-    if backend != "optax":
-        raise ValueError(f"backend={backend!r}: fixed-time tracking is implemented for backend='optax' only")
-    best = time_optimal(formation, track, limits, backend="optax", intervals=max(4 * spans, 60))
-    t_min = float(best.duration)
-    exact = duration >= t_min
-    tau_half = np.linspace(0.0, 1.0, 2 * steps + 1)
-    bases = tracking._basis(spans, tau_half)
-    profile = stretch(best, duration) if exact else best.profile
-    s = np.asarray(profile.at(jnp.asarray(tau_half * (duration if exact else t_min)))[0])
-    xy, psi, _ = track.at(jnp.asarray(s))
-    target = np.concatenate([np.asarray(xy), np.unwrap(np.asarray(psi))[:, None]], 1)
-    start, end = target[0], target[-1]
-    b0 = bases[0]
-    rhs = target - b0[:, :4] @ np.tile(start, (4, 1)) - b0[:, -4:] @ np.tile(end, (4, 1))
-    free0 = np.linalg.lstsq(b0[:, 4:-4], rhs, rcond=None)[0]
-    track_xy = jnp.asarray(track.position(jnp.linspace(0.0, float(track.length), 1500)))
-    args = (formation, jnp.asarray(free0), jnp.asarray(start), jnp.asarray(end), bases, track_xy, duration)
-    opts = options or {}
-    free = (
-        None
-        if exact
-        else tracking._solve(
-            *args,
-            steps=steps,
-            outer=int(opts.get("outer", 8)),
-            inner=int(opts.get("inner", 150)),
-            limits=limits,
-            lr=float(opts.get("lr", 0.003)),
-        )
-    )
-    if exact:  # follow the track itself with the slowed time-optimal profile: zero tracking error
-        from jaxbeam.rollout import simulate
-
-        traj = simulate(formation, track, profile, duration / steps, n_steps=steps)
-        pose, twist, beta, w, w_dot = (
-            np.asarray(x) for x in (traj.pose, traj.twist, traj.beta_f, traj.wheel_rates, traj.wheel_accel)
-        )
-        err = np.asarray(jnp.linalg.norm(traj.pose[:, :2] - track.position(traj.s), axis=-1))
-    else:
-        pose, twist, beta, w, w_dot = (
-            np.asarray(x)
-            for x in tracking._rollout(
-                formation, jnp.asarray(free), jnp.asarray(start), jnp.asarray(end), bases, duration, steps
-            )
-        )
-        err = np.sqrt(np.asarray(tracking._distance(jnp.asarray(pose[:, :2]), track_xy)))
-    viol = float(max(np.max(np.abs(w)) / limits.max_rate, np.max(np.abs(w_dot)) / limits.max_accel) - 1)
-    if exact:
-        status, msg = "exact", f"T = {duration:g} s >= minimum {t_min:.3f} s: the track is followed exactly"
-    elif viol <= 0.01:
-        status, msg = "converged", f"limits hold (max excess {100 * max(viol, 0):.2f}%); max error {err.max():.3f} m"
-    else:
-        status, msg = "limits_violated", f"the penalised solution still exceeds a limit by {100 * viol:.1f}%"
-    t = np.linspace(0.0, duration, steps + 1)
-    return tracking.TrackingResult(
-        duration,
-        status,
-        msg,
-        t,
-        pose,
-        twist,
-        beta,
-        w,
-        w_dot,
-        err,
-        float(err.max()),
-        float(np.sqrt(np.mean(err**2))),
-        viol,
-        t_min,
-    )
+from jaxbeam.tracking import TrackingResult, fixed_time  # noqa: E402  (public here; defined beside its model)
