@@ -313,4 +313,51 @@ def stretch(result: OptimizeResult, duration: float) -> Profile:
     return _spline.to_profile(result.context["basis"].spans, c, duration)
 
 
+def design(
+    formation: Formation,
+    track: Track,
+    limits: WheelLimits,
+    field: str = "hitch_offset",
+    *,
+    bounds: tuple[float, float],
+    steps: int = 8,
+    backend: str = "casadi",
+    intervals: int = 150,
+    step_size: float = 0.02,
+):
+    """Picks the value of one scalar geometry ``field`` in ``bounds`` that minimises the minimum time, by
+    projected gradient descent on :func:`duration_gradient` with step halving when the time does not drop.
+    Other fields (``attach`` included) are kept as given.
+
+    Returns:
+        ``(best_formation, history)`` where history lists ``(value, duration, gradient)`` per evaluation.
+    """
+    if field not in ("beam_length", "half_track", "hitch_offset", "wheel_radius"):
+        raise ValueError(f"field={field!r} must be one of beam_length, half_track, hitch_offset, wheel_radius")
+    lo, hi = (float(b) for b in bounds)
+    if not lo < hi:
+        raise ValueError(f"bounds={bounds!r} must be (low, high) with low < high")
+
+    def evaluate(value):
+        f = dataclasses.replace(formation, **{field: value})
+        res = time_optimal(f, track, limits, backend=backend, intervals=intervals)
+        return f, float(res.duration), float(getattr(duration_gradient(res), field))
+
+    value = float(np.clip(float(getattr(formation, field)), lo, hi))
+    best = evaluate(value)
+    history = [(value, best[1], best[2])]
+    step = step_size * (hi - lo)
+    for _ in range(int(steps)):
+        trial = float(np.clip(value - step * np.sign(best[2]), lo, hi))
+        if trial == value:
+            break
+        candidate = evaluate(trial)
+        history.append((trial, candidate[1], candidate[2]))
+        if candidate[1] < best[1]:
+            value, best = trial, candidate
+        else:
+            step /= 2
+    return best[0], history
+
+
 from jaxbeam.tracking import TrackingResult, fixed_time  # noqa: E402  (public here; defined beside its model)

@@ -172,3 +172,16 @@ def test_fixed_time_tracking_cuts_the_corner_within_limits():
     np.testing.assert_allclose(short.twist[-1], 0.0, atol=1e-9)  # at rest
     with pytest.raises(ValueError, match="optax"):
         opt.fixed_time(f, track, limits, 5.0, backend="casadi")
+
+
+@pytest.mark.slow
+def test_design_loop_lowers_the_time(track):
+    best, history = opt.design(
+        jb.Formation(hitch_offset=0.08), track, LIMITS, bounds=(0.04, 0.3), steps=3, intervals=60
+    )
+    durations = [h[1] for h in history]
+    assert min(durations) <= durations[0] and float(best.hitch_offset) == pytest.approx(
+        history[int(np.argmin(durations))][0]
+    )
+    with pytest.raises(ValueError, match="field"):
+        opt.design(jb.Formation(), track, LIMITS, field="attach", bounds=(0, 1))
