@@ -9,6 +9,7 @@ s = T·(S c), v = B0 c, s̈ = (B1 c)/T, s⃛ = (B2 c)/T², and the distance T·(
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 from scipy.interpolate import BSpline
@@ -52,8 +53,9 @@ def _elements(spans):
     return [BSpline(t, np.eye(n)[k], DEGREE, extrapolate=False) for k in range(n)]
 
 
+@functools.lru_cache(maxsize=32)
 def basis(spans: int, points_per_span: int = 2) -> SplineBasis:
-    """Basis on ``points_per_span`` points per span plus τ = 1."""
+    """Basis on ``points_per_span`` points per span plus τ = 1 (cached: the solver and the re-check reuse it)."""
     if spans < 6:
         raise ValueError(f"intervals={spans} must be >= 6")
     tau = np.concatenate([np.linspace(0, 1, spans * points_per_span, endpoint=False), [1.0]])
