@@ -1,21 +1,23 @@
 """CasADi/IPOPT backend of :func:`jaxbeam.optimize.time_optimal`.
 
 The NLP is built from the same pieces as the JAX backend: the spline basis matrices and the path table
-g, g', g'' computed by the JAX model. Variables are x = (c, T, s_p): the spline coefficients, the duration and
-the path positions at the check points, chained by s_{p+1} = s_p + T·(ΔS_p c) so every row is sparse.
+g, g', g'' computed by the JAX model, which enters through CasADi ``linear`` interpolants in s (the same
+interpolation as :meth:`~jaxbeam.path.PathTable.at`, so the NLP and the JAX re-check agree to round-off). Variables are
+x = (c, T, s_p): the spline coefficients, the duration and the path positions at the check points, chained by
+s_{p+1} = s_p + T·(ΔS_p c) so every row is sparse (about 20 non-zeros per check point).
 
-The gains enter linearised about the previous iterate's positions s̄_p (g(s) ≈ g(s̄) + g'(s̄)(s − s̄), likewise
-g' and g''), passed as NLP parameters; IPOPT re-solves with updated s̄ inside a trust region until the
-positions stop moving. At that fixed point the linearisation is exact to first order, so it satisfies the KKT
-conditions of the original problem. The symbolic NLP is built once per (grid, robots, jerk) and cached.
+The limits are semi-infinite (they must hold at every τ), so the check points are refined by an exchange
+method: after each solve the limits are re-checked on 10 points per span, points where one is exceeded by more
+than ``refine_tol`` are added, and IPOPT re-solves from the previous optimum.
 """
 
 from __future__ import annotations
 
-import functools
-
 import casadi as ca
+import jax.numpy as jnp
 import numpy as np
+
+from jaxbeam import _spline
 
 _STATUS = {
     "Solve_Succeeded": "converged",
@@ -26,75 +28,97 @@ _STATUS = {
 
 
 def _sparse(matrix):
-    """A B-spline basis matrix (few non-zeros a row) as a sparse CasADi DM."""
-    rows, cols = np.nonzero(np.abs(matrix) > 0)
+    """A B-spline basis matrix (few non-zeros a row) as a sparse CasADi DM. Round-off entries are dropped: a
+    difference of antiderivatives is exactly zero outside the elements' supports but not in floating point,
+    and keeping those made the chain rows dense (270 k Jacobian non-zeros instead of 10 k at 500 spans)."""
+    rows, cols = np.nonzero(np.abs(matrix) > 1e-12 * np.max(np.abs(matrix)))
     return ca.DM.triplet(rows.tolist(), cols.tolist(), matrix[rows, cols].tolist(), *matrix.shape)
 
 
-@functools.lru_cache(maxsize=16)
-def _build(basis, wheels: int, jerk: bool, max_iter: int, ipopt_items: tuple):
+def _build(basis, gains, limits, ipopt):
+    """The NLP on ``basis``' check points; ``gains`` are the (g, g', g'') interpolants, each s -> (wheels,)."""
     m, p = basis.n_free, basis.tau.size
-    x = ca.SX.sym("x", m + 1 + p)
+    x = ca.MX.sym("x", m + 1 + p)
     c, duration, s = x[:m], x[m], x[m + 1 :]
-    par = ca.SX.sym("par", 3 + p + 4 * wheels * p)
-    rate, accel, jmax = par[0], par[1], par[2]
-    sbar = par[3 : 3 + p].T
-    g0, g1, g2, g3 = (
-        ca.reshape(par[3 + p + k * wheels * p : 3 + p + (k + 1) * wheels * p], wheels, p) for k in range(4)
-    )
-    shift = ca.repmat(s.T - sbar, wheels, 1)
-    g, dg, ddg = g0 + g1 * shift, g1 + g2 * shift, g2 + g3 * shift
+    g, dg, ddg = (fn.map(p)(s.T) for fn in gains)  # (wheels, p)
+    wheels = gains[0].size1_out(0)
     v = ca.repmat(ca.mtimes(_sparse(basis.B0), c).T, wheels, 1)
     a = ca.repmat((ca.mtimes(_sparse(basis.B1), c) / duration).T, wheels, 1)
-    kinds = [g * v / rate, (dg * v**2 + g * a) / accel]
-    if jerk:
+    kinds = [g * v / limits.max_rate, (dg * v**2 + g * a) / limits.max_accel]
+    if limits.max_jerk is not None:
         jr = ca.repmat((ca.mtimes(_sparse(basis.B2), c) / duration**2).T, wheels, 1)
-        kinds.append((ddg * v**3 + 3 * dg * v * a + g * jr) / jmax)
+        kinds.append((ddg * v**3 + 3 * dg * v * a + g * jr) / limits.max_jerk)
     ineq = ca.vertcat(*[ca.reshape(k, -1, 1) for k in kinds])  # (kind, point, wheel), each in [-1, 1]
     chain = s[1:] - s[:-1] - duration * ca.mtimes(_sparse(np.diff(basis.S, axis=0)), c)
     eq = ca.vertcat(s[0], chain)
-    opts = {
-        "print_level": 0,
-        "tol": 1e-10,
-        "acceptable_tol": 1e-7,
-        "max_iter": max_iter,
-        "sb": "yes",
-        "mu_strategy": "adaptive",
-        "warm_start_init_point": "yes",
-        **dict(ipopt_items),
-    }
-    nlp = {"x": x, "p": par, "f": duration, "g": ca.densify(ca.vertcat(eq, ineq))}
-    solver = ca.nlpsol("time_optimal", "ipopt", nlp, {"ipopt": opts, "print_time": False})
+    nlp = {"x": x, "f": duration, "g": ca.densify(ca.vertcat(eq, ineq))}
+    solver = ca.nlpsol("time_optimal", "ipopt", nlp, {"ipopt": ipopt, "print_time": False})
     return solver, eq.shape[0], ineq.shape[0]
 
 
+def _violations(c, duration, table, dense, limits):
+    """The largest excess h = |row| − 1 at each dense-grid τ (> 0 where a limit is exceeded)."""
+    from jaxbeam.optimize import constraint_rows
+
+    rows = np.asarray(constraint_rows(jnp.asarray(c), duration, table, dense, limits))
+    kinds = 3 if limits.max_jerk is not None else 2
+    return np.max(rows.reshape(kinds, dense.tau.size, -1), axis=(0, 2))
+
+
+_WARM = {  # re-solves after adding check points start near the previous optimum (saves ~15% of iterations)
+    "warm_start_init_point": "yes",
+    "warm_start_bound_push": 1e-6,
+    "warm_start_mult_bound_push": 1e-6,
+    "mu_init": 1e-6,
+}
+
+
+def _carry_multipliers(old_tau, new_tau, lam_g, lam_x, n_eq, m, wheels):
+    """Maps IPOPT's multipliers from the old check points to the refined set (new points start at 0; a chain
+    row split in two keeps its multiplier in both halves, since their sum is the old row)."""
+    at = np.searchsorted(new_tau, old_tau)
+    ineq = lam_g[n_eq:].reshape(-1, old_tau.size, wheels)  # (kind, point, wheel)
+    new_ineq = np.zeros((ineq.shape[0], new_tau.size, ineq.shape[2]))
+    new_ineq[:, at] = ineq
+    containing = np.clip(np.searchsorted(old_tau, new_tau[:-1], side="right") - 1, 0, old_tau.size - 2)
+    eq = np.concatenate([lam_g[:1], lam_g[1:n_eq][containing]])
+    new_x = np.zeros(m + 1 + new_tau.size)
+    new_x[: m + 1] = lam_x[: m + 1]
+    new_x[m + 1 + at] = lam_x[m + 1 :]
+    return {"lam_g0": np.concatenate([eq, new_ineq.ravel()]), "lam_x0": new_x}
+
+
 def solve(table, basis, length, limits, c0, d0, options):
-    """Returns (c, T, multipliers in constraint_rows order, iterations, status, message)."""
-    jerk = limits.max_jerk is not None
-    wheels = int(np.prod(np.shape(table.g)[1:]))
-    ipopt_items = tuple(sorted(options.get("ipopt", {}).items()))
-    solver, n_eq, n_ineq = _build(basis, wheels, jerk, int(options.get("max_iter", 300)), ipopt_items)
-    m, p = basis.n_free, basis.tau.size
+    """Returns (c, T, multipliers in constraint_rows order on the final basis, iterations, status, message,
+    final basis)."""
     ss = np.asarray(table.s, float)
-    tabs = [np.asarray(v, float).reshape(ss.size, wheels) for v in (table.g, table.dg, table.ddg)]
-    tabs.append(np.gradient(tabs[2], ss, axis=0))  # g''' only linearises the jerk rows' gains
-    radius = float(options.get("trust_region", 0.5))
-    x = np.concatenate([c0, [d0], d0 * basis.S @ c0])
-    lam_x = lam_g = None
-    iterations, raw = 0, "unknown"
-    for _ in range(int(options.get("outer", 30))):
-        sbar = np.clip(x[m + 1 :], 0.0, length)
-        gains = [np.stack([np.interp(sbar, ss, t[:, w]) for w in range(wheels)]) for t in tabs]
-        par = np.concatenate(
-            [[limits.max_rate, limits.max_accel, limits.max_jerk or 1.0], sbar, *[gk.ravel(order="F") for gk in gains]]
-        )
-        lbx = np.concatenate([np.zeros(m), [1e-6], np.maximum(sbar - radius, 0.0)])
-        ubx = np.concatenate([np.full(m + 1, np.inf), np.minimum(sbar + radius, length)])
-        lbx[m + p], ubx[m + p] = length, length  # the last check point is the track's end
-        warm = {} if lam_g is None else {"lam_x0": lam_x, "lam_g0": lam_g}
+    wheels = int(np.prod(np.shape(table.g)[1:]))
+    gains = [
+        ca.interpolant(f"gain{k}", "linear", [ss], np.asarray(v, float).reshape(ss.size, wheels).ravel())
+        for k, v in enumerate((table.g, table.dg, table.ddg))
+    ]
+    ipopt = {
+        "print_level": 0,
+        "tol": 1e-10,
+        "acceptable_tol": 1e-7,
+        "max_iter": int(options.get("max_iter", 300)),
+        "sb": "yes",
+        "mu_strategy": "adaptive",
+        **dict(options.get("ipopt", {})),
+    }
+    dense = _spline.basis(basis.spans, 10)
+    tol = float(options.get("refine_tol", 1e-4))
+    c, duration = np.asarray(c0, float), float(d0)
+    iterations, raw, warm = 0, "unknown", {}
+    for _ in range(int(options.get("refine", 3)) + 1):
+        solver, n_eq, n_ineq = _build(basis, gains, limits, {**ipopt, **(_WARM if warm else {})})
+        m, p = basis.n_free, basis.tau.size
+        s0 = np.clip(duration * basis.S @ c, 0.0, length)
+        lbx = np.concatenate([np.zeros(m), [1e-6], np.zeros(p)])
+        ubx = np.concatenate([np.full(m + 1, np.inf), np.full(p, length)])
+        lbx[m + p] = length  # the last check point is the track's end
         sol = solver(
-            x0=x,
-            p=par,
+            x0=np.concatenate([c, [duration], s0]),
             lbx=lbx,
             ubx=ubx,
             lbg=np.concatenate([np.zeros(n_eq), -np.ones(n_ineq)]),
@@ -104,16 +128,20 @@ def solve(table, basis, length, limits, c0, d0, options):
         stats = solver.stats()
         raw = stats.get("return_status", "unknown")
         iterations += int(stats.get("iter_count", 0))
-        x_new = np.asarray(sol["x"]).ravel()
-        lam_x, lam_g = sol["lam_x"], sol["lam_g"]
-        moved = float(np.max(np.abs(x_new[m + 1 :] - sbar)))
-        x = x_new
-        if _STATUS.get(raw) != "converged" or moved < 1e-9 * max(length, 1.0):
+        x = np.asarray(sol["x"]).ravel()
+        c, duration, lam_g = x[:m], float(x[m]), np.asarray(sol["lam_g"]).ravel()
+        lam_x = np.asarray(sol["lam_x"]).ravel()
+        if _STATUS.get(raw) != "converged":
             break
+        excess = _violations(c, duration, table, dense, limits)
+        bad = dense.tau[(excess > tol) & ~np.isin(dense.tau, basis.tau)]
+        if bad.size == 0:
+            break
+        new = _spline.basis_at(basis.spans, np.union1d(basis.tau, bad))
+        warm = _carry_multipliers(basis.tau, new.tau, lam_g, lam_x, n_eq, m, wheels)
+        basis = new
     status = _STATUS.get(raw, "failed")
-    if status == "converged" and moved >= 1e-6 * max(length, 1.0):
-        status, raw = "max_iterations", f"positions still moving by {moved:.2e} m after the outer iterations"
     message = "IPOPT converged" if status == "converged" else f"IPOPT did not converge: {raw}"
-    lam = np.asarray(lam_g).ravel()[n_eq:]
+    lam = lam_g[n_eq:]
     lam = np.stack([np.maximum(lam, 0.0), np.maximum(-lam, 0.0)], -1).reshape(-1)  # as constraint_rows orders
-    return x[:m], float(x[m]), lam, iterations, status, message
+    return c, duration, lam, iterations, status, message, basis

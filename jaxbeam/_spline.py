@@ -32,10 +32,10 @@ class SplineBasis:
     w: np.ndarray
 
     def __hash__(self):  # static configuration for jit: identified by its grid
-        return hash((self.spans, self.tau.size))
+        return hash((self.spans, self.tau.size, self.tau.tobytes()))
 
     def __eq__(self, other):
-        return isinstance(other, SplineBasis) and (self.spans, self.tau.size) == (other.spans, other.tau.size)
+        return isinstance(other, SplineBasis) and self.spans == other.spans and np.array_equal(self.tau, other.tau)
 
     @property
     def n_free(self) -> int:
@@ -58,20 +58,37 @@ def basis(spans: int, points_per_span: int = 2) -> SplineBasis:
     """Basis on ``points_per_span`` points per span plus τ = 1 (cached: the solver and the re-check reuse it)."""
     if spans < 6:
         raise ValueError(f"intervals={spans} must be >= 6")
-    tau = np.concatenate([np.linspace(0, 1, spans * points_per_span, endpoint=False), [1.0]])
-    elems = _elements(spans)[DEGREE:-DEGREE]  # drop the 3 + 3 boundary functions (their coefficients are 0)
+    return basis_at(spans, np.concatenate([np.linspace(0, 1, spans * points_per_span, endpoint=False), [1.0]]))
 
-    def ev(fn):
-        return np.nan_to_num(np.stack([fn(e) for e in elems], 1))
 
+def basis_at(spans: int, tau: np.ndarray) -> SplineBasis:
+    """Basis at arbitrary sorted points ``tau`` in [0, 1] (the CasADi backend adds points where a dense
+    re-check finds a limit exceeded between the regular ones)."""
+    tau = np.asarray(tau, float)
+    t, k = _knots(spans), DEGREE
+    n = t.size - k - 1
+    free = slice(DEGREE, n - DEGREE)  # drop the 3 + 3 boundary functions (their coefficients are 0)
+
+    def design(knots, degree):
+        return BSpline.design_matrix(tau, knots, degree)  # sparse: (P, elements)
+
+    def diff(knots, degree):  # coefficients of the derivative of a degree-`degree` spline on `knots`
+        m = knots.size - degree - 1
+        scale = degree / (knots[degree + 1 : degree + m] - knots[1:m])
+        return scale[:, None] * (np.eye(m)[1:] - np.eye(m)[:-1])
+
+    d1 = diff(t, k)
+    d2 = diff(t[1:-1], k - 1) @ d1
+    ext = np.concatenate([[0.0], t, [1.0]])
+    integral = np.tril(np.ones((n + 1, n)), -1) * ((t[k + 1 :] - t[:n]) / (k + 1))[None, :]
     return SplineBasis(
         spans,
         tau,
-        S=ev(lambda e: e.antiderivative()(tau)),
-        B0=ev(lambda e: e(tau)),
-        B1=ev(lambda e: e.derivative(1)(tau)),
-        B2=ev(lambda e: e.derivative(2)(tau)),
-        w=np.array([float(e.antiderivative()(1.0)) for e in elems]),
+        S=(design(ext, k + 1) @ integral)[:, free],
+        B0=design(t, k)[:, free].toarray(),
+        B1=(design(t[1:-1], k - 1) @ d1)[:, free],
+        B2=(design(t[2:-2], k - 2) @ d2)[:, free],
+        w=((t[k + 1 :] - t[:n]) / (k + 1))[free],
     )
 
 

@@ -163,7 +163,7 @@ def time_optimal(
     backend: str = "casadi",
     *,
     intervals: int = 200,
-    points_per_span: int = 3,
+    points_per_span: int | None = None,
     table_points: int = 2001,
     beta_f0=None,
     options: dict | None = None,
@@ -176,9 +176,11 @@ def time_optimal(
         track: the exact path of M. limits: :class:`~jaxbeam.limits.WheelLimits`.
         backend: ``"casadi"`` (IPOPT) or ``"optax"`` (augmented Lagrangian + Adam, batched with vmap).
         intervals: spline spans (the optimisation grid). points_per_span: limit check points per span in the
-            solve; the final time-scaling re-checks on 10 points per span.
+            solve (default 2 for CasADi, which then adds points where a 10-per-span re-check finds a limit
+            exceeded, and 3 for optax); the final time-scaling re-checks on 10 points per span.
         table_points: stations of the path table g(s). beta_f0: initial junction angles (default 0).
-        options: backend options (casadi: ``ipopt`` dict, ``max_iter``; optax: ``outer``, ``inner``, ``lr``).
+        options: backend options (casadi: ``ipopt`` dict, ``max_iter``, ``refine`` rounds, ``refine_tol``;
+            optax: ``steps``, ``lr``, ``t_start``, ``t_end``).
         progress: optional callable(str) for stage messages.
 
     Returns:
@@ -189,11 +191,14 @@ def time_optimal(
     batched = jnp.ndim(formation.beam_length) == 1
     if batched and backend != "optax":
         raise ValueError("a batch of formations needs backend='optax' (CasADi solves one formation at a time)")
+    if points_per_span is None:
+        points_per_span = 2 if backend == "casadi" else 3
+    if int(points_per_span) != points_per_span or points_per_span < 1:
+        raise ValueError(f"points_per_span={points_per_span!r} must be a positive integer")
     basis = _spline.basis(int(intervals), int(points_per_span))
     length = float(track.length)
     say("building the path table g(s) by autodiff")
-    build = jax.jit(lambda f: path_table(f, track, points=table_points, beta_f0=beta_f0))
-    table = jax.vmap(build)(formation) if batched else build(formation)
+    table = path_table(formation, track, points=table_points, beta_f0=beta_f0)
     context = dict(
         formation=formation,
         track=track,
@@ -209,7 +214,8 @@ def time_optimal(
 
         c0, d0 = _initial_guess(table, basis, length, limits)
         say("solving the NLP with IPOPT")
-        c, duration, lam, iters, status, message = solve(table, basis, length, limits, c0, d0, options or {})
+        c, duration, lam, iters, status, message, basis = solve(table, basis, length, limits, c0, d0, options or {})
+        context["basis"] = basis  # the refined check points, which the multipliers belong to
     else:
         from jaxbeam._optax_backend import solve
 

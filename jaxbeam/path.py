@@ -13,13 +13,17 @@ unit-speed "profile" s(t) = t, so g' and g'' are exact total derivatives by nest
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxbeam import _checks
 from jaxbeam._pytree import pytree_dataclass
+from jaxbeam.integrators import resolve
 from jaxbeam.profile import Profile
-from jaxbeam.rollout import simulate
+from jaxbeam.rollout import _simulate
 
 __all__ = ["PathTable", "path_table", "toppra_lower_bound", "unit_speed_profile"]
 
@@ -58,15 +62,29 @@ def unit_speed_profile(length) -> Profile:
 def path_table(formation, track, *, points: int = 2001, beta_f0=None) -> PathTable:
     """β_f(s) and the wheel-rate gains g(s) = α̇/ṡ with g', g'' on ``points`` uniform stations along ``track``.
 
-    Differentiable in the formation (e.g. w.r.t. ``hitch_offset``) and ``vmap``-able over formations.
+    Differentiable in the formation (e.g. w.r.t. ``hitch_offset``) and ``vmap``-able over formations; a batch
+    of formations (leading axis B on every field) gives a batch of tables.
     """
-    if points < 3:
-        raise ValueError(f"points={points} must be >= 3")
+    if int(points) != points or points < 3:
+        raise ValueError(f"points={points!r} must be an integer >= 3")
     length = float(np.asarray(track.s0)[-1] + np.asarray(track.piece_length)[-1])  # concrete even under jit
-    n_steps = points - 1
-    ds = length / n_steps
-    traj = simulate(formation, track, unit_speed_profile(length), ds, beta_f0=beta_f0, n_steps=n_steps)
+    batched = jnp.ndim(formation.beam_length) == 1
+    n = formation.n_robots
+    dtype = jnp.result_type(formation.beam_length, float)
+    beta_f0 = jnp.zeros((n,), dtype) if beta_f0 is None else _checks.shapes(beta_f0=(beta_f0, (n,)))[0]
+    build = _tables if batched else _table
+    return build(formation, track, beta_f0, jnp.asarray(length, dtype), int(points) - 1)
+
+
+@partial(jax.jit, static_argnames=("n_steps",))
+def _table(formation, track, beta_f0, length, n_steps):
+    """One compiled table builder per (shapes, n_steps), shared by every call (the optimiser's repeats, design
+    loops); batches go through :func:`_tables`, the same function vmapped."""
+    traj = _simulate(formation, track, unit_speed_profile(length), beta_f0, length / n_steps, n_steps, resolve("rk4"))
     return PathTable(traj.s, traj.wheel_rates, traj.wheel_accel, traj.wheel_jerk, traj.beta_f)
+
+
+_tables = jax.jit(jax.vmap(_table.__wrapped__, in_axes=(0, None, None, None, None)), static_argnames=("n_steps",))
 
 
 def toppra_lower_bound(table: PathTable, limits, *, grid: int = 500) -> float:
