@@ -59,14 +59,18 @@ def main(argv=None):
     out["casadi_500_intervals"] = {"solve_s": res.solve_time_s, "duration_s": float(res.duration), "target_s": 2.0}
     hs = np.linspace(0.05, 0.3, args.batch)
     fs = jb.stack([jb.Formation(hitch_offset=h) for h in hs])
-    tables = [path_table(jb.Formation(hitch_offset=h), track) for h in hs]
+    batch_tables = path_table(fs, track)
+    tables = [jax.tree.map(lambda x, i=i: x[i], batch_tables) for i in range(args.batch)]
     t0 = time.perf_counter()
     top = [toppra_solve(t, limits) for t in tables]
     out_top = time.perf_counter() - t0
+    t0 = time.perf_counter()
     opt.time_optimal(jb.stack([jb.Formation()] * args.batch), track, limits, backend="optax", intervals=args.intervals)
+    first = time.perf_counter() - t0
     res = opt.time_optimal(fs, track, limits, backend="optax", intervals=args.intervals)
     out["batched"] = {
         "batch": args.batch,
+        "optax_first_call_s": first,
         "optax_solve_s": res.solve_time_s,
         "toppra_sequential_s": out_top,
         "toppra_solve_only_s": float(sum(t[1] for t in top)),

@@ -61,13 +61,10 @@ def basis(spans: int, points_per_span: int = 2) -> SplineBasis:
     return basis_at(spans, np.concatenate([np.linspace(0, 1, spans * points_per_span, endpoint=False), [1.0]]))
 
 
-def basis_at(spans: int, tau: np.ndarray) -> SplineBasis:
-    """Basis at arbitrary sorted points ``tau`` in [0, 1] (the CasADi backend adds points where a dense
-    re-check finds a limit exceeded between the regular ones)."""
-    tau = np.asarray(tau, float)
+def _full_matrices(spans: int, tau: np.ndarray):
+    """(S, B0, B1, B2) at ``tau`` for all spans + 3 coefficients (boundary ones included), and the integrals."""
     t, k = _knots(spans), DEGREE
     n = t.size - k - 1
-    free = slice(DEGREE, n - DEGREE)  # drop the 3 + 3 boundary functions (their coefficients are 0)
 
     def design(knots, degree):
         return BSpline.design_matrix(tau, knots, degree)  # sparse: (P, elements)
@@ -80,32 +77,107 @@ def basis_at(spans: int, tau: np.ndarray) -> SplineBasis:
     d1 = diff(t, k)
     d2 = diff(t[1:-1], k - 1) @ d1
     ext = np.concatenate([[0.0], t, [1.0]])
-    integral = np.tril(np.ones((n + 1, n)), -1) * ((t[k + 1 :] - t[:n]) / (k + 1))[None, :]
-    return SplineBasis(
-        spans,
-        tau,
-        S=(design(ext, k + 1) @ integral)[:, free],
-        B0=design(t, k)[:, free].toarray(),
-        B1=(design(t[1:-1], k - 1) @ d1)[:, free],
-        B2=(design(t[2:-2], k - 2) @ d2)[:, free],
-        w=((t[k + 1 :] - t[:n]) / (k + 1))[free],
+    w = (t[k + 1 :] - t[:n]) / (k + 1)
+    integral = np.tril(np.ones((n + 1, n)), -1) * w[None, :]
+    mats = (
+        design(ext, k + 1) @ integral,
+        design(t, k).toarray(),
+        design(t[1:-1], k - 1) @ d1,
+        design(t[2:-2], k - 2) @ d2,
     )
+    return mats, w
 
 
-def to_profile(spans: int, coeffs: np.ndarray, duration: float) -> Profile:
-    """The exact piecewise-quartic s(t) of the spline speed as a :class:`~jaxbeam.profile.Profile`."""
+def basis_at(spans: int, tau: np.ndarray) -> SplineBasis:
+    """Basis at arbitrary sorted points ``tau`` in [0, 1] (the CasADi backend adds points where a dense
+    re-check finds a limit exceeded between the regular ones)."""
+    tau = np.asarray(tau, float)
+    (S, B0, B1, B2), w = _full_matrices(spans, tau)
+    free = slice(DEGREE, w.size - DEGREE)  # drop the 3 + 3 boundary functions (their coefficients are 0)
+    return SplineBasis(spans, tau, S=S[:, free], B0=B0[:, free], B1=B1[:, free], B2=B2[:, free], w=w[free])
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class LocalBasis:
+    """The same spline evaluated span by span: on span j only coefficients j … j+3 (of the full vector with
+    the 3 + 3 zero boundary coefficients) act, so a point costs 4 multiply-adds instead of a dense row.
+
+    ``L0``, ``L1``, ``L2`` (spans, 4, pps): value and derivatives of the 4 active functions at
+    u = q/pps of each span; ``Lint`` (spans, 4, pps): their integrals from the span's start; ``W`` (spans, 4):
+    their integrals over the span. ``w`` (M,): ∫₀¹ of each free function (distance = T·(w·c)).
+    """
+
+    spans: int
+    pps: int
+    L0: np.ndarray
+    L1: np.ndarray
+    L2: np.ndarray
+    Lint: np.ndarray
+    W: np.ndarray
+    w: np.ndarray
+
+    def __hash__(self):
+        return hash(("local", self.spans, self.pps))
+
+    def __eq__(self, other):
+        return isinstance(other, LocalBasis) and (self.spans, self.pps) == (other.spans, other.pps)
+
+    def evaluate(self, c):
+        """(S, v, v', v'') at the spans·pps points from the free coefficients c (M,) (JAX, vmap-able)."""
+        import jax.numpy as jnp
+
+        zeros = jnp.zeros(DEGREE, c.dtype)
+        full = jnp.concatenate([zeros, c, zeros])
+        windows = jnp.stack([full[i : i + self.spans] for i in range(DEGREE + 1)], 1)  # (spans, 4)
+        local = [jnp.einsum("ji,jiq->jq", windows, jnp.asarray(m)).reshape(-1) for m in (self.L0, self.L1, self.L2)]
+        span_integral = jnp.sum(windows * jnp.asarray(self.W), 1)
+        start = jnp.cumsum(span_integral) - span_integral
+        S = (start[:, None] + jnp.einsum("ji,jiq->jq", windows, jnp.asarray(self.Lint))).reshape(-1)
+        return (S, *local)
+
+
+@functools.lru_cache(maxsize=16)
+def local_basis(spans: int, pps: int) -> LocalBasis:
+    """:class:`LocalBasis` with ``pps`` points per span (cached)."""
+    if spans < 6:
+        raise ValueError(f"intervals={spans} must be >= 6")
+    u = np.arange(pps) / pps
+    edges = np.linspace(0.0, 1.0, spans + 1)
+    tau = (edges[:-1, None] + u[None, :] / spans).reshape(-1)
+    (S, B0, B1, B2), w = _full_matrices(spans, tau)
+    S_edges = _full_matrices(spans, edges)[0][0]  # (spans + 1, n): antiderivatives at the knots
+    j = np.arange(spans)[:, None]
+    active = j + np.arange(DEGREE + 1)[None, :]  # (spans, 4): the functions acting on span j
+    rows = j[:, :, None] * pps + np.arange(pps)[None, None, :]
+
+    def pick(m):
+        return m[rows, active[:, :, None]]
+
+    lint = pick(S) - S_edges[j, active][:, :, None]
+    W = S_edges[j + 1, active] - S_edges[j, active]
+    free = slice(DEGREE, w.size - DEGREE)
+    return LocalBasis(spans, pps, pick(B0), pick(B1), pick(B2), lint, W, w[free])
+
+
+def to_profile(spans: int, coeffs: np.ndarray, duration) -> Profile:
+    """The exact piecewise-quartic s(t) of the spline speed as a :class:`~jaxbeam.profile.Profile`.
+
+    ``coeffs`` (M,) with a scalar ``duration``, or a batch (B, M) with durations (B,) (a batched profile).
+    """
     import jax.numpy as jnp
 
-    full = np.concatenate([np.zeros(DEGREE), np.asarray(coeffs, float), np.zeros(DEGREE)])
-    speed = BSpline(_knots(spans), full, DEGREE)
-    position = speed.antiderivative()
+    coeffs = np.asarray(coeffs, float)
+    batch = coeffs.reshape(-1, coeffs.shape[-1])
+    durations = np.broadcast_to(np.asarray(duration, float), batch.shape[:1])
+    pad = np.zeros((batch.shape[0], DEGREE))
+    position = BSpline(_knots(spans), np.concatenate([pad, batch, pad], 1).T, DEGREE).antiderivative()
     edges = np.linspace(0, 1, spans + 1)
     u = np.linspace(0, 1, DEGREE + 2)
-    vander = np.vander(u, DEGREE + 2, increasing=True)
-    rows = []
-    for a, b in zip(edges[:-1], edges[1:], strict=True):
-        values = duration * position(a + (b - a) * u)
-        rows.append(np.linalg.solve(vander, values))
-    coef = np.zeros((spans, 7))
-    coef[:, : DEGREE + 2] = np.stack(rows)
-    return Profile(jnp.asarray(edges * duration), jnp.asarray(coef))
+    inverse = np.linalg.inv(np.vander(u, DEGREE + 2, increasing=True))
+    values = position((edges[:-1, None] + u[None, :] / spans).reshape(-1)).reshape(spans, u.size, -1)
+    coef = np.zeros((batch.shape[0], spans, 7))
+    coef[..., : DEGREE + 2] = np.einsum("ij,sjb->bsi", inverse, values) * durations[:, None, None]
+    knots = edges[None, :] * durations[:, None]
+    if coeffs.ndim == 1:
+        return Profile(jnp.asarray(knots[0]), jnp.asarray(coef[0]))
+    return Profile(jnp.asarray(knots), jnp.asarray(coef))

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -117,25 +118,19 @@ def _time_scale(c, duration, table, basis, limits):
     return c / k, duration * k, k
 
 
-def _initial_guess(table, basis, length, limits, sweeps: int = 4):
-    """A feasible start near the rate-limit curve: c_k ≈ 0.9·max_rate/max|g(s(τ_k))| by a few fixed-point
-    sweeps of the positions, then time-scaled until every checked limit holds."""
-    ss = np.asarray(table.s, float)
-    gmax = np.max(np.abs(np.asarray(table.g, float)).reshape(ss.size, -1), axis=1)
-    cap = limits.max_rate / np.maximum(gmax, 1e-12)
-    greville = np.clip(np.convolve(np.linspace(0, 1, basis.spans + 1), np.ones(3) / 3, "valid"), 0, 1)[: basis.n_free]
-    c = np.full(basis.n_free, 0.5 * cap.min())
-    for _ in range(sweeps):
-        duration = length / float(basis.w @ c)
-        s_at = duration * _spline_antiderivative(basis, c, greville)
-        c = 0.9 * np.interp(s_at, ss, cap)
-    duration = length / float(basis.w @ c)
-    c, duration, _ = _time_scale(c, duration, table, basis, limits)
+def _initial_guess(table, basis, length, limits):
+    """A feasible start: the phase-plane profile on the spline (see :mod:`jaxbeam._optax_backend`), slowed by
+    the least factor that makes every checked limit hold."""
+    c = np.asarray(_phase_plane(table, limits, basis.spans), float)
+    c, duration, _ = _time_scale(c, length / float(basis.w @ c), table, basis, limits)
     return c, duration
 
 
-def _spline_antiderivative(basis, c, tau):
-    return np.interp(tau, basis.tau, basis.S @ c)
+@partial(jax.jit, static_argnames=("limits", "spans"))
+def _phase_plane(table, limits, spans):
+    from jaxbeam._optax_backend import phase_plane_guess
+
+    return phase_plane_guess(table, limits, spans)
 
 
 def _sample(basis, c, duration, n=None):
@@ -177,7 +172,8 @@ def time_optimal(
         backend: ``"casadi"`` (IPOPT) or ``"optax"`` (augmented Lagrangian + Adam, batched with vmap).
         intervals: spline spans (the optimisation grid). points_per_span: limit check points per span in the
             solve (default 2 for CasADi, which then adds points where a 10-per-span re-check finds a limit
-            exceeded, and 3 for optax); the final time-scaling re-checks on 10 points per span.
+            exceeded, and 10 for optax, whose span-local evaluation makes that cheap); the final time-scaling
+            re-checks on 10 points per span.
         table_points: stations of the path table g(s). beta_f0: initial junction angles (default 0).
         options: backend options (casadi: ``ipopt`` dict, ``max_iter``, ``refine`` rounds, ``refine_tol``;
             optax: ``steps``, ``lr``, ``t_start``, ``t_end``).
@@ -192,7 +188,7 @@ def time_optimal(
     if batched and backend != "optax":
         raise ValueError("a batch of formations needs backend='optax' (CasADi solves one formation at a time)")
     if points_per_span is None:
-        points_per_span = 2 if backend == "casadi" else 3
+        points_per_span = 2 if backend == "casadi" else 10
     if int(points_per_span) != points_per_span or points_per_span < 1:
         raise ValueError(f"points_per_span={points_per_span!r} must be a positive integer")
     basis = _spline.basis(int(intervals), int(points_per_span))
@@ -216,62 +212,58 @@ def time_optimal(
         say("solving the NLP with IPOPT")
         c, duration, lam, iters, status, message, basis = solve(table, basis, length, limits, c0, d0, options or {})
         context["basis"] = basis  # the refined check points, which the multipliers belong to
-    else:
-        from jaxbeam._optax_backend import solve
+        elapsed = time.perf_counter() - t0
+        say("time-scaling and re-checking the limits")
+        return _finish_casadi(table, basis, limits, c, duration, lam, iters, status, message, elapsed, context)
+    from jaxbeam._optax_backend import solve
 
-        guess = (
-            [
-                _initial_guess(jax.tree.map(lambda x, i=i: x[i], table), basis, length, limits)
-                for i in range(formation.beam_length.shape[0])
-            ]
-            if batched
-            else [_initial_guess(table, basis, length, limits)]
-        )
-        say("solving by augmented Lagrangian with optax")
-        c, duration, lam, iters, status, message = solve(table, basis, length, limits, guess, batched, options or {})
+    say("solving the time-scaling penalty with optax (Adam)")
+    tables = table if batched else jax.tree.map(lambda x: x[None], table)
+    c, duration, status, message, iters = solve(tables, basis.spans, length, limits, options or {}, points_per_span)
+    context["points_per_span"] = int(points_per_span)
+    prof = _spline.to_profile(basis.spans, c, duration)
+    viol = np.asarray(_dense_violation(jnp.asarray(c), jnp.asarray(duration), tables, basis.spans, limits))
+    t, s, v = _samples(prof, duration, 4 * basis.spans + 1)
     elapsed = time.perf_counter() - t0
-    say("time-scaling and re-checking the limits")
-    return _finish(table, basis, limits, c, duration, lam, iters, status, message, backend, elapsed, batched, context)
+    if batched:
+        return OptimizeResult(duration, status, message, t, s, v, prof, c, None, viol, "optax", iters, elapsed, context)
+    one = jax.tree.map(lambda x: x[0], prof)
+    fields = (float(duration[0]), status[0], message[0], t[0], s[0], v[0], one, c[0], None, float(viol[0]))
+    return OptimizeResult(*fields, "optax", iters, elapsed, context)
 
 
-def _finish(table, basis, limits, c, duration, lam, iters, status, message, backend, elapsed, batched, context):
+@jax.jit
+def _profile_samples(prof, t):
+    return jax.vmap(lambda p, ti: p.at(ti)[:2])(prof, t)
+
+
+def _samples(prof, duration, n):
+    """(t, s, ṡ) at n uniform times per profile, batched (B, n)."""
+    t = np.linspace(0.0, 1.0, n)[None, :] * np.asarray(duration)[:, None]
+    s, v = _profile_samples(prof, jnp.asarray(t))
+    return t, np.asarray(s), np.asarray(v)
+
+
+def _dense_violation(c, duration, tables, spans, limits):
+    """Largest relative limit excess on 10 points per span (plus τ = 1) of each profile, (B,) — an independent
+    re-check by :func:`constraint_rows` of the optax backend's own time-scaling."""
+    return _dense_violation_jit(c, duration, tables, _spline.basis(spans, 10), limits)
+
+
+@partial(jax.jit, static_argnames=("dense", "limits"))
+def _dense_violation_jit(c, duration, tables, dense, limits):
+    return jax.vmap(lambda ci, di, tab: jnp.max(constraint_rows(ci, di, tab, dense, limits)))(c, duration, tables)
+
+
+def _finish_casadi(table, basis, limits, c, duration, lam, iters, status, message, elapsed, context):
     dense = _spline.basis(basis.spans, 10)
-
-    def one(tab, ci, di, st, msg):
-        ci, di, k = _time_scale(np.maximum(np.asarray(ci, float), 0.0), float(di), tab, basis, limits)
-        ci, di, k_dense = _time_scale(ci, di, tab, dense, limits)  # between the solver's check points too
-        viol = float(np.max(np.asarray(constraint_rows(jnp.asarray(ci), di, tab, dense, limits))))
-        if st == "converged" and backend == "casadi" and k > 1.01:  # optax's shapes are scaled by design
-            st, msg = "limits_violated", f"the solver's profile exceeded a limit by {100 * (k - 1):.1f}%; slowed"
-        prof, t, s, v = _sample(basis, ci, di)
-        return ci, di, viol, prof, t, s, v, st, msg
-
-    if not batched:
-        ci, di, viol, prof, t, s, v, st, msg = one(table, c, duration, status, message)
-        return OptimizeResult(di, st, msg, t, s, v, prof, ci, lam, viol, backend, iters, elapsed, context)
-    outs = [
-        one(jax.tree.map(lambda x, i=i: x[i], table), c[i], duration[i], status[i], message[i])
-        for i in range(len(status))
-    ]
-    cols = list(zip(*outs, strict=True))
-    stack = lambda xs: jnp.stack([jnp.asarray(x) for x in xs])  # noqa: E731
-    prof = jax.tree.map(lambda *x: jnp.stack(x), *cols[3])
-    return OptimizeResult(
-        np.array(cols[1]),
-        tuple(cols[7]),
-        tuple(cols[8]),
-        stack(cols[4]),
-        stack(cols[5]),
-        stack(cols[6]),
-        prof,
-        stack(cols[0]),
-        lam,
-        np.array(cols[2]),
-        backend,
-        iters,
-        elapsed,
-        context,
-    )
+    c, duration, k = _time_scale(np.maximum(np.asarray(c, float), 0.0), float(duration), table, basis, limits)
+    c, duration, _ = _time_scale(c, duration, table, dense, limits)  # between the solver's check points too
+    viol = float(np.max(np.asarray(constraint_rows(jnp.asarray(c), duration, table, dense, limits))))
+    if status == "converged" and k > 1.01:
+        status, message = "limits_violated", f"the solver's profile exceeded a limit by {100 * (k - 1):.1f}%; slowed"
+    prof, t, s, v = _sample(basis, c, duration)
+    return OptimizeResult(duration, status, message, t, s, v, prof, c, lam, viol, "casadi", iters, elapsed, context)
 
 
 def duration_gradient(result: OptimizeResult) -> Formation:
@@ -294,7 +286,8 @@ def duration_gradient(result: OptimizeResult) -> Formation:
 
         length = float(ctx["track"].length)
         t_end = float(ctx.get("options", {}).get("t_end", 2e-4))
-        grad = jax.grad(lambda f: log_scaled_duration(c / jnp.mean(c), table(f), basis, limits, length, t_end))
+        local = _spline.local_basis(basis.spans, ctx["points_per_span"])
+        grad = jax.grad(lambda f: log_scaled_duration(c / jnp.mean(c), table(f), local, limits, length, t_end))
         return jax.tree.map(lambda g: g * duration, grad(ctx["formation"]))
     lam = jnp.asarray(result.multipliers)
     return jax.grad(lambda f: lam @ constraint_rows(c, duration, table(f), basis, limits))(ctx["formation"])
