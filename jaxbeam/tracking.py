@@ -118,17 +118,15 @@ def _distance(xy, track_xy):
 def _solve(formation, free0, start, end, bases_half, track_xy, duration, *, steps, outer, inner, limits, lr):
     scale = jnp.mean(jnp.abs(free0 - start)) + 1.0
 
+    signed = _parts(formation, start, end, bases_half, track_xy, duration, steps, limits)
+
     def parts(free):
-        pose, _, _, w, w_dot = _rollout(formation, free, start, end, bases_half, duration, steps)
-        err = jnp.mean(_distance(pose[:, :2], track_xy))
-        rows = jnp.concatenate(
-            [(jnp.abs(w) / limits.max_rate - 1).ravel(), (jnp.abs(w_dot) / limits.max_accel - 1).ravel()]
-        )
-        return err, rows
+        err, rows = signed(free)
+        return err, jnp.abs(rows) - 1
 
     def augmented(free, lam, rho):
         err, rows = parts(free)
-        return err / 1e-4 + jnp.sum(jnp.maximum(0.0, lam + rho * rows) ** 2 - lam**2) / (2 * rho)
+        return err + jnp.sum(jnp.maximum(0.0, lam + rho * rows) ** 2 - lam**2) / (2 * rho)
 
     grad = jax.grad(augmented)
     opt = optax.adam(lr * scale)
@@ -149,6 +147,88 @@ def _solve(formation, free0, start, end, bases_half, track_xy, duration, *, step
     return free
 
 
+def _parts(formation, start, end, bases_half, track_xy, duration, steps, limits):
+    """(objective(free), signed limit rows(free) in [-1, 1]) of the commanded motion, for both backends."""
+
+    def parts(free):
+        pose, _, _, w, w_dot = _rollout(formation, free, start, end, bases_half, duration, steps)
+        err = jnp.mean(_distance(pose[:, :2], track_xy))
+        rows = jnp.concatenate([(w / limits.max_rate).ravel(), (w_dot / limits.max_accel).ravel()])
+        return err / 1e-4, rows
+
+    return parts
+
+
+def _casadi_solve(formation, free0, start, end, bases_half, track_xy, duration, *, steps, limits, options):
+    """IPOPT with the wheel limits as hard constraints; the JAX rollout enters through CasADi callbacks that
+    evaluate it and its Jacobian (forward-mode AD, one JVP per coefficient), with a limited-memory Hessian."""
+    import casadi as ca
+
+    parts = _parts(formation, start, end, bases_half, track_xy, duration, steps, limits)
+    shape = free0.shape
+
+    def flat(fn):
+        return jax.jit(lambda z: fn(z.reshape(shape)))
+
+    fns = {
+        "f": flat(lambda x: parts(x)[0][None]),
+        "g": flat(lambda x: parts(x)[1]),
+    }
+    fns["df"] = flat(lambda x: jax.grad(lambda y: parts(y)[0])(x).reshape(1, -1))
+    fns["dg"] = flat(lambda x: jax.jacfwd(lambda y: parts(y)[1])(x).reshape(-1, free0.size))
+    n = free0.size
+    m = int(fns["g"](jnp.asarray(free0).ravel()).shape[0])
+    sizes = {"f": 1, "g": m}
+    keep = []
+
+    class _Jax(ca.Callback):
+        def __init__(self, name, rows, cols, fn, jac=None):
+            ca.Callback.__init__(self)
+            self.rows, self.cols, self.fn, self.jac = rows, cols, fn, jac
+            self.construct(name, {})
+
+        def get_n_in(self):
+            return 1
+
+        def get_n_out(self):
+            return 1
+
+        def get_sparsity_in(self, i):
+            return ca.Sparsity.dense(n, 1)
+
+        def get_sparsity_out(self, i):
+            return ca.Sparsity.dense(self.rows, self.cols)
+
+        def eval(self, arg):
+            return [np.asarray(self.fn(jnp.asarray(np.asarray(arg[0]).ravel())), float)]
+
+        def has_jacobian(self):
+            return self.jac is not None
+
+        def get_jacobian(self, name, inames, onames, opts):
+            x, out = ca.MX.sym("x", n), ca.MX.sym("out", self.rows, self.cols)
+            return ca.Function(name, [x, out], [self.jac(x)], inames, onames)
+
+    for key in ("f", "g"):
+        jac = _Jax(f"d{key}", sizes[key], n, fns["d" + key])
+        keep += [jac, _Jax(key, sizes[key], 1, fns[key], jac)]
+    x = ca.MX.sym("x", n)
+    ipopt = {
+        "hessian_approximation": "limited-memory",
+        "print_level": 0,
+        "sb": "yes",
+        "tol": 1e-6,
+        "max_iter": int(options.get("max_iter", 150)),
+        **dict(options.get("ipopt", {})),
+    }
+    solver = ca.nlpsol(
+        "tracking", "ipopt", {"x": x, "f": keep[1](x), "g": keep[3](x)}, {"ipopt": ipopt, "print_time": False}
+    )
+    sol = solver(x0=np.asarray(free0).ravel(), lbg=-np.ones(m), ubg=np.ones(m))
+    raw = solver.stats().get("return_status", "unknown")
+    return np.asarray(sol["x"]).reshape(shape), raw
+
+
 def fixed_time(
     formation: Formation,
     track: Track,
@@ -165,8 +245,10 @@ def fixed_time(
 
     Args:
         formation: one formation. track, limits: as for :func:`time_optimal`. duration: T, s (> 0).
-        backend: ``"optax"`` (augmented Lagrangian through the ``lax.scan`` rollout). spans: B-spline spans of
-            the commanded motion. steps: RK4 steps of the rollout. options: ``outer``, ``inner``, ``lr``.
+        backend: ``"optax"`` (augmented Lagrangian through the ``lax.scan`` rollout, limits penalised) or
+            ``"casadi"`` (IPOPT, limits hard at every rollout step; the JAX rollout and its Jacobian enter as
+            CasADi callbacks). spans: B-spline spans of the commanded motion. steps: RK4 steps of the rollout.
+            options: optax ``outer``, ``inner``, ``lr``; casadi ``max_iter``, ``ipopt``.
 
     Returns:
         A :class:`TrackingResult` with the tracking error.
@@ -174,8 +256,8 @@ def fixed_time(
     from jaxbeam.optimize import stretch, time_optimal
 
     duration = positive("duration", duration, "a duration in seconds")
-    if backend != "optax":
-        raise ValueError(f"backend={backend!r}: fixed-time tracking is implemented for backend='optax' only")
+    if backend not in ("optax", "casadi"):
+        raise ValueError(f"backend={backend!r} is unknown; choose 'optax' or 'casadi'")
     best = time_optimal(formation, track, limits, backend="optax", intervals=max(4 * spans, 60))
     t_min = float(best.duration)
     exact = duration >= t_min
@@ -192,10 +274,13 @@ def fixed_time(
     track_xy = jnp.asarray(track.position(jnp.linspace(0.0, float(track.length), 1500)))
     args = (formation, jnp.asarray(free0), jnp.asarray(start), jnp.asarray(end), bases, track_xy, duration)
     opts = options or {}
-    free = (
-        None
-        if exact
-        else _solve(
+    raw = None
+    if exact:
+        free = None
+    elif backend == "casadi":
+        free, raw = _casadi_solve(*args, steps=steps, limits=limits, options=opts)
+    else:
+        free = _solve(
             *args,
             steps=steps,
             outer=int(opts.get("outer", 8)),
@@ -203,7 +288,6 @@ def fixed_time(
             limits=limits,
             lr=float(opts.get("lr", 0.003)),
         )
-    )
     if exact:  # follow the track itself with the slowed time-optimal profile: zero tracking error
         from jaxbeam.rollout import simulate
 
@@ -223,10 +307,12 @@ def fixed_time(
     viol = float(max(np.max(np.abs(w)) / limits.max_rate, np.max(np.abs(w_dot)) / limits.max_accel) - 1)
     if exact:
         status, msg = "exact", f"T = {duration:g} s >= minimum {t_min:.3f} s: the track is followed exactly"
+    elif raw is not None and raw not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+        status, msg = "failed", f"IPOPT did not converge: {raw} (max limit excess {100 * max(viol, 0):.2f}%)"
     elif viol <= 0.01:
         status, msg = "converged", f"limits hold (max excess {100 * max(viol, 0):.2f}%); max error {err.max():.3f} m"
     else:
-        status, msg = "limits_violated", f"the penalised solution still exceeds a limit by {100 * viol:.1f}%"
+        status, msg = "limits_violated", f"the solution still exceeds a limit by {100 * viol:.1f}%"
     t = np.linspace(0.0, duration, steps + 1)
     return TrackingResult(
         duration,
@@ -243,4 +329,5 @@ def fixed_time(
         float(np.sqrt(np.mean(err**2))),
         viol,
         t_min,
+        backend,
     )

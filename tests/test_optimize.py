@@ -170,8 +170,13 @@ def test_fixed_time_tracking_cuts_the_corner_within_limits():
     assert 0 < short.max_error < 0.5
     np.testing.assert_allclose(short.pose[-1, :2], track.position(track.length), atol=1e-9)  # ends at the end
     np.testing.assert_allclose(short.twist[-1], 0.0, atol=1e-9)  # at rest
-    with pytest.raises(ValueError, match="optax"):
-        opt.fixed_time(f, track, limits, 5.0, backend="casadi")
+    hard = opt.fixed_time(f, track, limits, 0.94 * exact.minimum_time, backend="casadi")
+    assert hard.status == "converged" and hard.backend == "casadi", hard.message
+    assert hard.max_violation <= 1e-6  # hard limits in IPOPT, penalised ones in optax
+    assert hard.max_error == pytest.approx(short.max_error, rel=0.05)
+    np.testing.assert_allclose(hard.pose[-1, :2], track.position(track.length), atol=1e-9)
+    with pytest.raises(ValueError, match="backend"):
+        opt.fixed_time(f, track, limits, 5.0, backend="scipy")
 
 
 @pytest.mark.slow
