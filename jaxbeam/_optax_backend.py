@@ -20,6 +20,7 @@ as a batch of one, through the same compiled code.
 from __future__ import annotations
 
 from functools import partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -27,6 +28,19 @@ import numpy as np
 import optax
 
 from jaxbeam import _spline
+
+
+class TracedLimits(NamedTuple):
+    """The limits as traced arrays (a pytree: jit compiles once per jerk/no-jerk, not per value)."""
+
+    max_rate: jax.Array
+    max_accel: jax.Array
+    max_jerk: jax.Array | None
+
+    @classmethod
+    def of(cls, limits):
+        jerk = None if limits.max_jerk is None else jnp.asarray(float(limits.max_jerk))
+        return cls(jnp.asarray(float(limits.max_rate)), jnp.asarray(float(limits.max_accel)), jerk)
 
 
 def _ratios(c, table, local, limits, length):
@@ -119,47 +133,107 @@ def phase_plane_guess(table, limits, spans):
     return c / jnp.mean(c)
 
 
-def _solve_one(table, length, lr, t_start, t_end, *, local, dense, limits, steps):
-    c0 = phase_plane_guess(table, limits, local.spans)
-    temps = jnp.geomspace(t_start, t_end, steps)
-    grad = jax.grad(log_scaled_duration)
-    opt = optax.adam(optax.cosine_decay_schedule(lr, steps, alpha=0.05))
+CHUNK = 100  # Adam steps between convergence checks
+ACCEL_SCALES = (1.0, 0.7, 0.5, 0.35, 0.25, 0.18)  # phase-plane starts tried; gentler ramps suit jerk limits
 
-    def step(state, temperature):
+
+def best_start(table, limits, dense, length):
+    """The phase-plane start with the least exactly time-scaled duration among versions planned with reduced
+    acceleration limits (a jerk limit is not in the phase plane; slower ramps have less jerk)."""
+
+    def candidate(scale):
+        c = phase_plane_guess(table, limits._replace(max_accel=limits.max_accel * scale), dense.spans)
+        duration, logs = _ratios(c, table, dense, limits, length)
+        return c, jnp.log(duration) + jnp.max(logs)
+
+    cands, values = jax.vmap(candidate)(jnp.asarray(ACCEL_SCALES))
+    return cands[jnp.argmin(values)]
+
+
+def _cosine(x):
+    return 0.05 + 0.95 * 0.5 * (1 + jnp.cos(jnp.pi * jnp.minimum(x, 1.0)))
+
+
+def _solve_one(table, length, lr, t_start, t_end, tol, *, local, dense, limits, max_steps, anneal):
+    """Adam in chunks of CHUNK steps until the exact objective log(T·k) on the dense grid improves by less than
+    ``tol`` over a chunk (or ``max_steps``); keeps the best iterate. The temperature anneals geometrically from
+    ``t_start`` to ``t_end`` over ``anneal`` steps while the learning rate follows a cosine from lr to lr/20,
+    where both then stay."""
+    c0 = best_start(table, limits, dense, length)
+    grad = jax.grad(log_scaled_duration)
+    opt = optax.chain(optax.scale_by_adam(), optax.scale_by_schedule(lambda n: -lr * _cosine(n / anneal)))
+
+    def exact(c):
+        duration, logs = _ratios(c, table, dense, limits, length)
+        return jnp.log(duration) + jnp.max(logs)
+
+    def step(state, n):
         c, opt_state = state
+        temperature = jnp.maximum(t_end, t_start * (t_end / t_start) ** (n / anneal))
         updates, opt_state = opt.update(grad(c, table, local, limits, length, temperature), opt_state, c)
         c = optax.projections.projection_non_negative(optax.apply_updates(c, updates))
         return (c / jnp.mean(c), opt_state), None
 
-    (c, _), _ = jax.lax.scan(step, (c0, opt.init(c0)), temps)
+    def chunk(state):
+        c, opt_state, n, best, best_value, _ = state
+        (c, opt_state), _ = jax.lax.scan(step, (c, opt_state), n + jnp.arange(CHUNK))
+        value = exact(c)
+        better = value < best_value
+        done = (n + CHUNK >= anneal) & (best_value - value < tol)
+        best = jnp.where(better, c, best)
+        return c, opt_state, n + CHUNK, best, jnp.minimum(value, best_value), done
+
+    def going(state):
+        return (~state[5]) & (state[2] < max_steps)
+
+    start = (c0, opt.init(c0), jnp.asarray(0, jnp.int32), c0, exact(c0), jnp.asarray(False))
+    _, _, n, c, _, done = jax.lax.while_loop(going, chunk, start)
     duration, logs = _ratios(c, table, dense, limits, length)  # exact scaling on 10 points per span
     k = jnp.exp(jnp.max(logs))
-    return c / k, duration * k, jnp.max(logs)
+    return c / k, duration * k, jnp.max(logs), n, done
 
 
-@partial(jax.jit, static_argnames=("local", "dense", "limits", "steps"))
-def _solve_batch(tables, length, lr, t_start, t_end, *, local, dense, limits, steps):
-    run = partial(_solve_one, local=local, dense=dense, limits=limits, steps=steps)
-    return jax.vmap(run, in_axes=(0, None, None, None, None))(tables, length, lr, t_start, t_end)
+@partial(jax.jit, static_argnames=("local", "dense", "max_steps", "anneal"))
+def _solve_batch(tables, length, lr, t_start, t_end, tol, *, local, dense, limits, max_steps, anneal):
+    run = partial(_solve_one, local=local, dense=dense, limits=limits, max_steps=max_steps, anneal=anneal)
+    return jax.vmap(run, in_axes=(0, None, None, None, None, None))(tables, length, lr, t_start, t_end, tol)
 
 
 def solve(tables, spans, length, limits, options, points_per_span):
-    """Batched solve: returns (c (B, M), T (B,), status tuple, message tuple, steps)."""
-    steps = int(options.get("steps", 200))
-    lr, t_start, t_end = (
-        float(options.get("lr", 0.002)),
-        float(options.get("t_start", 0.005)),
-        float(options.get("t_end", 2e-4)),
-    )
+    """Batched solve: returns (c (B, M), T (B,), status tuple, message tuple, Adam steps (B,))."""
+    # without a jerk limit the phase-plane start is within ~0.2% of the optimum: a short, gentle polish; a jerk
+    # limit (absent from the phase plane) needs a long anneal from a smoother objective
+    defaults = dict(max_steps=4000, anneal=200, lr=0.002, t_start=0.005, t_end=2e-4, tol=1e-4)
+    if limits.max_jerk is not None:
+        defaults.update(anneal=3000, lr=0.01, t_start=0.05)
+    opts = {**defaults, **options}
+    max_steps, anneal = int(opts["max_steps"]), int(opts["anneal"])
+    lr, t_start, t_end, tol = (float(opts[k]) for k in ("lr", "t_start", "t_end", "tol"))
     local, dense = _spline.local_basis(spans, points_per_span), _spline.local_basis(spans, 10)
-    c, duration, log_k = _solve_batch(
-        tables, length, lr, t_start, t_end, local=local, dense=dense, limits=limits, steps=steps
+    c, duration, log_k, steps, done = _solve_batch(
+        tables,
+        length,
+        lr,
+        t_start,
+        t_end,
+        tol,
+        local=local,
+        dense=dense,
+        limits=TracedLimits.of(limits),
+        max_steps=max_steps,
+        anneal=anneal,
     )
-    c, duration = np.asarray(c), np.asarray(duration)
+    c, duration, steps, done = np.asarray(c), np.asarray(duration), np.asarray(steps), np.asarray(done)
     ok = np.isfinite(duration) & np.all(np.isfinite(c), axis=-1) & np.isfinite(np.asarray(log_k))
-    status = tuple("converged" if o else "failed" for o in ok)
+    status = tuple(("converged" if d else "max_iterations") if o else "failed" for o, d in zip(ok, done, strict=True))
     message = tuple(
-        f"Adam finished {steps} steps on the time-scaling penalty" if o else "the optax solve produced NaN/inf"
-        for o in ok
+        (
+            f"Adam converged in {n} steps (the minimum time changed by < {tol:g} relative over {CHUNK} steps)"
+            if d
+            else f"Adam did not converge in {max_steps} steps (limits hold after the exact time-scaling)"
+        )
+        if o
+        else "the optax solve produced NaN/inf"
+        for o, d, n in zip(ok, done, steps, strict=True)
     )
     return c, duration, status, message, steps

@@ -7,9 +7,10 @@ duration T and a rest-to-rest C2 speed v(τ) = Σ c_k B_k(τ) (cubic B-spline in
     T·(w·c) = L (the whole track),   c ≥ 0 (forward motion),
     |g(s)·v| ≤ max_rate,   |g'(s)·v² + g(s)·s̈| ≤ max_accel,   |g''·v³ + 3g'·v·s̈ + g·s⃛| ≤ max_jerk (optional)
 
-at two points per spline span. ``backend="casadi"`` solves it with IPOPT; ``backend="optax"`` by an augmented
-Lagrangian with Adam, jit-compiled and ``vmap``-ed over a batch of formations. Both finish with an exact
-time-scaling that makes every checked constraint hold, and return an :class:`OptimizeResult` whose
+at check points (CasADi: 2 per spline span, refined where a 10-per-span re-check finds an excess; optax: 10 per
+span). ``backend="casadi"`` solves it with IPOPT; ``backend="optax"`` minimises the exactly time-scaled duration
+with Adam from a phase-plane start, jit-compiled and ``vmap``-ed over a batch of formations. Both finish with an
+exact time-scaling that makes every checked constraint hold, and return an :class:`OptimizeResult` whose
 ``profile`` :func:`jaxbeam.simulate` accepts. :func:`duration_gradient` gives d(T*)/d(geometry) by the
 envelope theorem (multipliers × ∂constraints/∂geometry, by JAX AD through the path table).
 """
@@ -121,16 +122,18 @@ def _time_scale(c, duration, table, basis, limits):
 def _initial_guess(table, basis, length, limits):
     """A feasible start: the phase-plane profile on the spline (see :mod:`jaxbeam._optax_backend`), slowed by
     the least factor that makes every checked limit hold."""
-    c = np.asarray(_phase_plane(table, limits, basis.spans), float)
+    from jaxbeam._optax_backend import TracedLimits
+
+    c = np.asarray(_phase_plane(table, TracedLimits.of(limits), float(table.s[-1]), basis.spans), float)
     c, duration, _ = _time_scale(c, length / float(basis.w @ c), table, basis, limits)
     return c, duration
 
 
-@partial(jax.jit, static_argnames=("limits", "spans"))
-def _phase_plane(table, limits, spans):
-    from jaxbeam._optax_backend import phase_plane_guess
+@partial(jax.jit, static_argnames=("spans",))
+def _phase_plane(table, limits, length, spans):
+    from jaxbeam._optax_backend import best_start
 
-    return phase_plane_guess(table, limits, spans)
+    return best_start(table, limits, _spline.local_basis(spans, 10), length)
 
 
 def _sample(basis, c, duration, n=None):
@@ -229,7 +232,7 @@ def time_optimal(
         return OptimizeResult(duration, status, message, t, s, v, prof, c, None, viol, "optax", iters, elapsed, context)
     one = jax.tree.map(lambda x: x[0], prof)
     fields = (float(duration[0]), status[0], message[0], t[0], s[0], v[0], one, c[0], None, float(viol[0]))
-    return OptimizeResult(*fields, "optax", iters, elapsed, context)
+    return OptimizeResult(*fields, "optax", int(iters[0]), elapsed, context)
 
 
 @jax.jit
@@ -247,10 +250,12 @@ def _samples(prof, duration, n):
 def _dense_violation(c, duration, tables, spans, limits):
     """Largest relative limit excess on 10 points per span (plus τ = 1) of each profile, (B,) — an independent
     re-check by :func:`constraint_rows` of the optax backend's own time-scaling."""
-    return _dense_violation_jit(c, duration, tables, _spline.basis(spans, 10), limits)
+    from jaxbeam._optax_backend import TracedLimits
+
+    return _dense_violation_jit(c, duration, tables, _spline.basis(spans, 10), TracedLimits.of(limits))
 
 
-@partial(jax.jit, static_argnames=("dense", "limits"))
+@partial(jax.jit, static_argnames=("dense",))
 def _dense_violation_jit(c, duration, tables, dense, limits):
     return jax.vmap(lambda ci, di, tab: jnp.max(constraint_rows(ci, di, tab, dense, limits)))(c, duration, tables)
 
