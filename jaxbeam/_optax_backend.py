@@ -193,17 +193,22 @@ def _solve_one(table, length, lr, t_start, t_end, tol, *, local, dense, limits, 
     return c / k, duration * k, jnp.max(logs), n, done
 
 
-@partial(jax.jit, static_argnames=("local", "dense", "max_steps", "anneal"))
-def _solve_batch(tables, length, lr, t_start, t_end, tol, *, local, dense, limits, max_steps, anneal):
+@partial(jax.jit, static_argnames=("local", "dense", "max_steps", "anneal", "batch_size"))
+def _solve_batch(tables, length, lr, t_start, t_end, tol, *, local, dense, limits, max_steps, anneal, batch_size):
+    """The batch in one compiled loop, ``batch_size`` formations vmapped at a time (``lax.map``), so each group
+    stops at its own convergence rather than at the slowest formation's."""
     run = partial(_solve_one, local=local, dense=dense, limits=limits, max_steps=max_steps, anneal=anneal)
-    return jax.vmap(run, in_axes=(0, None, None, None, None, None))(tables, length, lr, t_start, t_end, tol)
+    return jax.lax.map(lambda tab: run(tab, length, lr, t_start, t_end, tol), tables, batch_size=batch_size)
 
 
 def solve(tables, spans, length, limits, options, points_per_span):
     """Batched solve: returns (c (B, M), T (B,), status tuple, message tuple, Adam steps (B,))."""
     # without a jerk limit the phase-plane start is within ~0.2% of the optimum: a short, gentle polish; a jerk
     # limit (absent from the phase plane) needs a long anneal from a smoother objective
-    defaults = dict(max_steps=4000, anneal=200, lr=0.002, t_start=0.005, t_end=2e-4, tol=1e-4)
+    # CPU: one formation at a time in the compiled loop was fastest (256 formations: 23.9 s against 29.4 s with 8
+    # vmapped and 30.7 s fully vmapped; one formation's grid stays in cache); accelerators want wide vmaps
+    batch_size = 1 if jax.default_backend() == "cpu" else 256
+    defaults = dict(max_steps=4000, anneal=200, lr=0.002, t_start=0.005, t_end=2e-4, tol=1e-4, batch_size=batch_size)
     if limits.max_jerk is not None:
         defaults.update(anneal=3000, lr=0.01, t_start=0.05)
     opts = {**defaults, **options}
@@ -222,6 +227,7 @@ def solve(tables, spans, length, limits, options, points_per_span):
         limits=TracedLimits.of(limits),
         max_steps=max_steps,
         anneal=anneal,
+        batch_size=int(opts["batch_size"]),
     )
     c, duration, steps, done = np.asarray(c), np.asarray(duration), np.asarray(steps), np.asarray(done)
     ok = np.isfinite(duration) & np.all(np.isfinite(c), axis=-1) & np.isfinite(np.asarray(log_k))

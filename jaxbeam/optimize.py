@@ -172,14 +172,14 @@ def time_optimal(
     Args:
         formation: one formation, or (``backend="optax"`` only) a batch with leading axis B.
         track: the exact path of M. limits: :class:`~jaxbeam.limits.WheelLimits`.
-        backend: ``"casadi"`` (IPOPT) or ``"optax"`` (augmented Lagrangian + Adam, batched with vmap).
+        backend: ``"casadi"`` (IPOPT) or ``"optax"`` (exact time-scaling penalty + Adam, batched with vmap).
         intervals: spline spans (the optimisation grid). points_per_span: limit check points per span in the
             solve (default 2 for CasADi, which then adds points where a 10-per-span re-check finds a limit
             exceeded, and 10 for optax, whose span-local evaluation makes that cheap); the final time-scaling
             re-checks on 10 points per span.
         table_points: stations of the path table g(s). beta_f0: initial junction angles (default 0).
         options: backend options (casadi: ``ipopt`` dict, ``max_iter``, ``refine`` rounds, ``refine_tol``;
-            optax: ``steps``, ``lr``, ``t_start``, ``t_end``).
+            optax: ``max_steps``, ``anneal``, ``lr``, ``t_start``, ``t_end``, ``tol``, see ``_optax_backend``).
         progress: optional callable(str) for stage messages.
 
     Returns:

@@ -6,7 +6,8 @@ coefficients are pinned to the start and end poses, so it starts and ends at res
 jerk, and its velocity is C2. The junction angles follow from the IK ODE, integrated by RK4 in a ``lax.scan``;
 wheel rates and accelerations come from the IK (accelerations exactly, by a JVP along the motion). The optax
 backend minimises the mean squared distance of M from the track with the limits in an augmented Lagrangian,
-differentiating through the scan.
+differentiating through the scan; the CasADi backend hands the same objective and limit rows, with their
+Jacobians from JAX, to IPOPT as callbacks, so the limits hold as hard constraints at every rollout step.
 """
 
 from __future__ import annotations
