@@ -7,7 +7,7 @@ duration T and a rest-to-rest C2 speed v(τ) = Σ c_k B_k(τ) (cubic B-spline in
     T·(w·c) = L (the whole track),   c ≥ 0 (forward motion),
     |g(s)·v| ≤ max_rate,   |g'(s)·v² + g(s)·s̈| ≤ max_accel,   |g''·v³ + 3g'·v·s̈ + g·s⃛| ≤ max_jerk (optional)
 
-at check points (CasADi: 2 per spline span, refined where a 10-per-span re-check finds an excess; optax: 10 per
+at check points (CasADi: 1 per spline span, refined where a 10-per-span re-check finds an excess; optax: 10 per
 span). ``backend="casadi"`` solves it with IPOPT; ``backend="optax"`` minimises the exactly time-scaled duration
 with Adam from a phase-plane start, jit-compiled and ``vmap``-ed over a batch of formations. Both finish with an
 exact time-scaling that makes every checked constraint hold, and return an :class:`OptimizeResult` whose
@@ -174,7 +174,7 @@ def time_optimal(
         track: the exact path of M. limits: :class:`~jaxbeam.limits.WheelLimits`.
         backend: ``"casadi"`` (IPOPT) or ``"optax"`` (exact time-scaling penalty + Adam, batched with vmap).
         intervals: spline spans (the optimisation grid). points_per_span: limit check points per span in the
-            solve (default 2 for CasADi, which then adds points where a 10-per-span re-check finds a limit
+            solve (default 1 for CasADi, which then adds points where a 10-per-span re-check finds a limit
             exceeded, and 10 for optax, whose span-local evaluation makes that cheap); the final time-scaling
             re-checks on 10 points per span.
         table_points: stations of the path table g(s). beta_f0: initial junction angles (default 0).
@@ -191,7 +191,7 @@ def time_optimal(
     if batched and backend != "optax":
         raise ValueError("a batch of formations needs backend='optax' (CasADi solves one formation at a time)")
     if points_per_span is None:
-        points_per_span = 2 if backend == "casadi" else 10
+        points_per_span = 1 if backend == "casadi" else 10
     if int(points_per_span) != points_per_span or points_per_span < 1:
         raise ValueError(f"points_per_span={points_per_span!r} must be a positive integer")
     basis = _spline.basis(int(intervals), int(points_per_span))
