@@ -12,8 +12,9 @@ temperature anneals towards 0, and its softmax weights converge to the active li
 The solve starts from a phase-plane guess computed in JAX: the speed under the rate limit, then forward and
 backward passes (a ``lax.scan`` along the path table) that cap the path acceleration by the wheel-acceleration
 limit, sampled at the spline's Greville points. The spline is evaluated span by span
-(:class:`~jaxbeam._spline.LocalBasis`, 4 multiply-adds a point), and the whole solve (guess, Adam in a
-``lax.scan``, exact final time-scaling) is one jitted function ``vmap``-ed over formations; one formation runs
+(:class:`~jaxbeam._spline.LocalBasis`, 4 multiply-adds a point), and the whole solve (start, Adam in
+``lax.scan`` chunks inside a ``lax.while_loop`` until converged, exact final time-scaling) is one jitted
+function mapped over formations (``lax.map``, ``batch_size`` of them ``vmap``-ed at a time); one formation runs
 as a batch of one, through the same compiled code.
 """
 
@@ -78,7 +79,7 @@ def _greville(spans):
     return g[k:-k]
 
 
-SHIFT = 1.0
+SHIFT = 1.0  # spans by which the phase-plane profile is delayed at each end (measured best of 0, 1, 1.5, 2, 3)
 
 
 def phase_plane_guess(table, limits, spans):

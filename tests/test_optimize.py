@@ -88,6 +88,9 @@ def test_jerk_limit_slows_and_holds(formation, track, solved):
     assert float(res.duration) > float(solved["casadi"].duration)
     traj = jb.simulate(formation, track, res.profile, dt=float(res.duration) / 2400)
     assert float(jnp.max(jnp.abs(traj.wheel_jerk))) <= 40.0 * 1.01
+    other = opt.time_optimal(formation, track, limits, backend="optax", intervals=120)  # jerk is not in its start
+    assert other.status == "converged", other.message
+    assert abs(float(other.duration) / float(res.duration) - 1) < 0.01
 
 
 def test_batched_optax_equals_per_formation(track):
