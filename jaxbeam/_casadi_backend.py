@@ -110,7 +110,8 @@ def solve(table, basis, length, limits, c0, d0, options):
     tol = float(options.get("refine_tol", 1e-4))
     c, duration = np.asarray(c0, float), float(d0)
     iterations, raw, warm = 0, "unknown", {}
-    for _ in range(int(options.get("refine", 3)) + 1):
+    rounds = int(options.get("refine", 5))
+    for round_ in range(rounds + 1):
         solver, n_eq, n_ineq = _build(basis, gains, limits, {**ipopt, **(_WARM if warm else {})})
         m, p = basis.n_free, basis.tau.size
         s0 = np.clip(duration * basis.S @ c, 0.0, length)
@@ -131,7 +132,7 @@ def solve(table, basis, length, limits, c0, d0, options):
         x = np.asarray(sol["x"]).ravel()
         c, duration, lam_g = x[:m], float(x[m]), np.asarray(sol["lam_g"]).ravel()
         lam_x = np.asarray(sol["lam_x"]).ravel()
-        if _STATUS.get(raw) != "converged":
+        if _STATUS.get(raw) != "converged" or round_ == rounds:  # the multipliers belong to this basis
             break
         excess = _violations(c, duration, table, dense, limits)
         bad = dense.tau[(excess > tol) & ~np.isin(dense.tau, basis.tau)]

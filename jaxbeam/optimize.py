@@ -263,10 +263,15 @@ def _dense_violation_jit(c, duration, tables, dense, limits):
 def _finish_casadi(table, basis, limits, c, duration, lam, iters, status, message, elapsed, context):
     dense = _spline.basis(basis.spans, 10)
     c, duration, k = _time_scale(np.maximum(np.asarray(c, float), 0.0), float(duration), table, basis, limits)
-    c, duration, _ = _time_scale(c, duration, table, dense, limits)  # between the solver's check points too
+    c, duration, k_dense = _time_scale(c, duration, table, dense, limits)  # between the solver's check points too
     viol = float(np.max(np.asarray(constraint_rows(jnp.asarray(c), duration, table, dense, limits))))
-    if status == "converged" and k > 1.01:
-        status, message = "limits_violated", f"the solver's profile exceeded a limit by {100 * (k - 1):.1f}%; slowed"
+    slowed = k * k_dense
+    if status == "converged" and slowed > 1.01:
+        status = "limits_violated"
+        message = (
+            f"the solver's profile exceeded a limit (between its check points: raise options['refine']); "
+            f"slowed by {100 * (slowed - 1):.1f}% to hold every limit"
+        )
     prof, t, s, v = _sample(basis, c, duration)
     return OptimizeResult(duration, status, message, t, s, v, prof, c, lam, viol, "casadi", iters, elapsed, context)
 

@@ -151,6 +151,9 @@ def test_bad_optimiser_arguments(formation, track):
 def test_non_convergence_is_reported(formation, track):
     res = opt.time_optimal(formation, track, LIMITS, backend="casadi", intervals=60, options={"max_iter": 2})
     assert res.status != "converged" and "did not converge" in res.message
+    coarse = opt.time_optimal(formation, track, LIMITS, backend="casadi", intervals=60, options={"refine": 0})
+    assert coarse.status == "limits_violated" and "slowed by" in coarse.message  # 1 point a span, no refinement
+    assert coarse.max_violation <= 1e-9  # the returned profile itself holds every limit
 
 
 def test_stretch_and_duration_below_minimum(solved):
