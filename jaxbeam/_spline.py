@@ -37,6 +37,16 @@ class SplineBasis:
     def __eq__(self, other):
         return isinstance(other, SplineBasis) and self.spans == other.spans and np.array_equal(self.tau, other.tau)
 
+    @functools.cached_property
+    def device(self) -> dict:
+        """The matrices as JAX arrays, converted once (a 10-per-span basis at 500 spans holds ~80 MB, and the
+        re-checks reuse it several times per solve)."""
+        import jax
+        import jax.numpy as jnp
+
+        with jax.ensure_compile_time_eval():  # concrete even when first used inside a trace
+            return {name: jnp.asarray(getattr(self, name)) for name in ("S", "B0", "B1", "B2", "w")}
+
     @property
     def n_free(self) -> int:
         return self.B0.shape[1]
@@ -45,12 +55,6 @@ class SplineBasis:
 def _knots(spans):
     inner = np.linspace(0.0, 1.0, spans + 1)
     return np.concatenate([[0.0] * DEGREE, inner, [1.0] * DEGREE])
-
-
-def _elements(spans):
-    t = _knots(spans)
-    n = spans + DEGREE
-    return [BSpline(t, np.eye(n)[k], DEGREE, extrapolate=False) for k in range(n)]
 
 
 @functools.lru_cache(maxsize=32)

@@ -9,7 +9,7 @@ duration T and a rest-to-rest C2 speed v(τ) = Σ c_k B_k(τ) (cubic B-spline in
 
 at check points (CasADi: 1 per spline span, refined where a 10-per-span re-check finds an excess; optax: 10 per
 span). ``backend="casadi"`` solves it with IPOPT; ``backend="optax"`` minimises the exactly time-scaled duration
-with Adam from a phase-plane start, jit-compiled and ``vmap``-ed over a batch of formations. Both finish with an
+with Adam from a phase-plane start, jit-compiled and mapped over a batch of formations. Both finish with an
 exact time-scaling that makes every checked constraint hold, and return an :class:`OptimizeResult` whose
 ``profile`` :func:`jaxbeam.simulate` accepts. :func:`duration_gradient` gives d(T*)/d(geometry) by the
 envelope theorem (multipliers × ∂constraints/∂geometry, by JAX AD through the path table).
@@ -95,7 +95,7 @@ def constraint_rows(c, duration, table: PathTable, basis: _spline.SplineBasis, l
     """
 
     def times(name):  # dense products: one GEMM when vmapped over formations (gathers/scatters are slow)
-        return jnp.asarray(getattr(basis, name)) @ c
+        return basis.device[name] @ c
 
     s = duration * times("S")
     v = times("B0")
@@ -172,7 +172,7 @@ def time_optimal(
     Args:
         formation: one formation, or (``backend="optax"`` only) a batch with leading axis B.
         track: the exact path of M. limits: :class:`~jaxbeam.limits.WheelLimits`.
-        backend: ``"casadi"`` (IPOPT) or ``"optax"`` (exact time-scaling penalty + Adam, batched with vmap).
+        backend: ``"casadi"`` (IPOPT) or ``"optax"`` (exact time-scaling penalty + Adam, batched with ``lax.map``).
         intervals: spline spans (the optimisation grid). points_per_span: limit check points per span in the
             solve (default 1 for CasADi, which then adds points where a 10-per-span re-check finds a limit
             exceeded, and 10 for optax, whose span-local evaluation makes that cheap); the final time-scaling
