@@ -88,9 +88,15 @@ def _carry_multipliers(old_tau, new_tau, lam_g, lam_x, n_eq, m, wheels):
     return {"lam_g0": np.concatenate([eq, new_ineq.ravel()]), "lam_x0": new_x}
 
 
+OPTIONS = ("ipopt", "max_iter", "refine", "refine_tol")
+
+
 def solve(table, basis, length, limits, c0, d0, options):
     """Returns (c, T, multipliers in constraint_rows order on the final basis, iterations, status, message,
     final basis)."""
+    unknown = sorted(set(options) - set(OPTIONS))
+    if unknown:
+        raise ValueError(f"options={unknown} are not casadi options; choose from {list(OPTIONS)}")
     ss = np.asarray(table.s, float)
     wheels = int(np.prod(np.shape(table.g)[1:]))
     gains = [

@@ -9,18 +9,20 @@ Any speed shape c ≥ 0 becomes feasible when slowed by k(c) = max over the limi
 whose limits enter as a penalty that is exact (no tuning weight): the max is smoothed by a log-sum-exp whose
 temperature anneals towards 0, and its softmax weights converge to the active limits' multipliers.
 
-The solve starts from a phase-plane guess computed in JAX: the speed under the rate limit, then forward and
-backward passes (a ``lax.scan`` along the path table) that cap the path acceleration by the wheel-acceleration
-limit, sampled at the spline's Greville points. The spline is evaluated span by span
-(:class:`~jaxbeam._spline.LocalBasis`, 4 multiply-adds a point), and the whole solve (start, Adam in
+The solve starts from a phase-plane (TOPP) profile computed in JAX (:func:`phase_plane`): the velocity limit
+curve, then reachability passes in the manner of TOPP-RA (a backward ``lax.scan`` for the controllable sets, a
+forward one for the greatest admissible path acceleration), sampled at the spline's Greville points. It meets
+every limit at the table's stations and its time is within 1% of toppra's. The spline is evaluated span by
+span (:class:`~jaxbeam._spline.LocalBasis`, 4 multiply-adds a point), and the whole solve (start, Adam in
 ``lax.scan`` chunks inside a ``lax.while_loop`` until converged, exact final time-scaling) is one jitted
-function mapped over formations (``lax.map``, ``batch_size`` of them ``vmap``-ed at a time); one formation runs
-as a batch of one, through the same compiled code.
+function mapped over formations (``lax.map``, ``batch_size`` of them ``vmap``-ed at a time; with several
+devices, each maps over its share of the batch through ``shard_map``). One formation runs as a batch of one,
+through the same compiled code.
 """
 
 from __future__ import annotations
 
-from functools import partial
+from functools import partial, reduce
 from typing import NamedTuple
 
 import jax
@@ -44,31 +46,58 @@ class TracedLimits(NamedTuple):
         return cls(jnp.asarray(float(limits.max_rate)), jnp.asarray(float(limits.max_accel)), jerk)
 
 
-def _ratios(c, table, local, limits, length):
+class Gains(NamedTuple):
+    """The path table's g, g′ (and g″ under a jerk limit) as per-wheel columns (K, W, stations) on the uniform
+    station step ``ds``. Each wheel's gain is interpolated as its own contiguous vector and the maxima over
+    wheels are elementwise: XLA on CPU runs (and differentiates) that about 1.6× faster than maxima over the
+    table's small (n, 2) trailing axes (measured 135 against 223 µs a gradient at 2 000 points)."""
+
+    ds: jax.Array
+    columns: jax.Array
+
+    @classmethod
+    def of(cls, table, jerk: bool):
+        n = table.s.shape[0]
+        kinds = (table.g, table.dg, table.ddg)[: 3 if jerk else 2]
+        return cls(table.s[1] - table.s[0], jnp.stack([k.reshape(n, -1).T for k in kinds]))
+
+    def at(self, s):
+        """Linear interpolation at path positions ``s`` (P,): per kind, the list of per-wheel gains (P,)."""
+        n = self.columns.shape[-1]
+        x = jnp.clip(s / self.ds, 0.0, n - 1.0)
+        k = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, n - 2)
+        u = x - k
+        return [[col[k] + (col[k + 1] - col[k]) * u for col in kind] for kind in self.columns]
+
+
+def _ratios(c, gains, local, limits, length):
     """T(c) and log k_p (P,): the slow-down each local point needs, k_p = max over wheels and kinds of
     (|rate|/max_rate, (|accel|/max_accel)^½, (|jerk|/max_jerk)^⅓). The max over a point's wheels is taken
     exactly (only the log-sum-exp over points is smoothed), which keeps transcendentals to a few per point."""
     duration = length / (jnp.asarray(local.w) @ c)
     S, v, dv, ddv = local.evaluate(c)
-    g, dg, ddg = table.at(duration * S)
-    v3, a3 = v[:, None, None], (dv / duration)[:, None, None]
+    g, dg, *higher = gains.at(duration * S)
+    a = dv / duration
 
-    def worst(x):
-        return jnp.max(jnp.abs(x), axis=(1, 2))
+    def worst(rows):
+        return reduce(jnp.maximum, [jnp.abs(r) for r in rows])
 
     def log(x):  # finite at rest (x = 0), where no limit is near
         return jnp.log(x + 1e-30)
 
-    logk = jnp.maximum(log(worst(g * v3) / limits.max_rate), log(worst(dg * v3**2 + g * a3) / limits.max_accel) / 2)
+    rate = worst(g) * v  # v ≥ 0
+    accel = worst([d * (v * v) + gw * a for gw, d in zip(g, dg, strict=True)])
+    logk = jnp.maximum(log(rate / limits.max_rate), log(accel / limits.max_accel) / 2)
     if limits.max_jerk is not None:
-        j3 = (ddv / duration**2)[:, None, None]
-        logk = jnp.maximum(logk, log(worst(ddg * v3**3 + 3 * dg * v3 * a3 + g * j3) / limits.max_jerk) / 3)
+        jr = ddv / duration**2
+        jerk = worst([dd * v**3 + 3 * d * v * a + gw * jr for gw, d, dd in zip(g, dg, higher[0], strict=True)])
+        logk = jnp.maximum(logk, log(jerk / limits.max_jerk) / 3)
     return duration, logk
 
 
-def log_scaled_duration(c, table, local, limits, length, temperature):
-    """log(T(c)·k_τ(c)) with the smoothed max k_τ (≥ the exact k; equal as τ → 0)."""
-    duration, logs = _ratios(c, table, local, limits, length)
+def log_scaled_duration(c, gains, local, limits, length, temperature):
+    """log(T(c)·k_τ(c)), smoothed max k_τ (≥ the exact k; equal as τ → 0); ``gains``: a :class:`Gains`."""
+    duration, logs = _ratios(c, gains, local, limits, length)
     return jnp.log(duration) + temperature * jax.nn.logsumexp(logs / temperature)
 
 
@@ -82,27 +111,29 @@ def _greville(spans):
 SHIFT = 1.0  # spans by which the phase-plane profile is delayed at each end (measured best of 0, 1, 1.5, 2, 3)
 
 
-def phase_plane_guess(table, limits, spans):
-    """Speed shape c (M,) (mean 1): the phase-plane (TOPP) profile under the rate and acceleration limits.
+def phase_plane(table, limits):
+    """The phase-plane (TOPP) profile b = ṡ² (stations,) on the path table under the rate and acceleration limits.
 
-    With b = ṡ², each wheel's |g'·b + g·s̈| ≤ max_accel bounds s̈ between a_min(b) and a_max(b); b is capped by
-    the rate limit and by the largest b with a_min(b) ≤ a_max(b) (bisection), then raised from rest by a forward
-    pass (b' = 2·a_max) and lowered to rest by a backward pass (b' = 2·a_min), as ``lax.scan`` loops.
+    With b = ṡ², wheel w's |g'_w·b + g_w·s̈| ≤ max_accel bounds s̈ between L_w(b) = -reach_w - drift_w·b and
+    U_w(b) = reach_w - drift_w·b (reach = max_accel/|g|, drift = g'/g). The velocity limit curve b ≤ cap(s) is
+    the rate limit and the largest b with max_w L_w ≤ min_w U_w (bisection). Then, as in reachability-based
+    TOPP (TOPP-RA), a backward ``lax.scan`` finds the controllable set, the largest b at each station from which
+    some admissible s̈ (including a *forced* acceleration, L_w > 0) reaches the next station's set,
+    b_k ≤ (B_{k+1} + 2·ds·reach_w)/(1 - 2·ds·drift_w); a forward pass takes the greatest admissible s̈ that
+    stays inside it, so consecutive stations satisfy every wheel's acceleration limit with
+    s̈ = (b_{k+1} - b_k)/(2·ds).
     """
     ss = table.s
+    n = ss.shape[0]
     ds = ss[1] - ss[0]
-    g = table.g.reshape(ss.shape[0], -1)
-    dg = table.dg.reshape(ss.shape[0], -1)
+    g = table.g.reshape(n, -1)
+    dg = table.dg.reshape(n, -1)
     tiny = 1e-9
     safe = jnp.where(jnp.abs(g) > tiny, g, tiny)
     reach, drift = limits.max_accel / jnp.abs(safe), dg / safe  # s̈ ∈ [-reach - drift·b, reach - drift·b]
 
-    def bounds(k, b):
-        return jnp.max(-reach[k] - drift[k] * b), jnp.min(reach[k] - drift[k] * b)
-
-    def feasible(b):
-        lo, hi = jax.vmap(bounds)(jnp.arange(ss.shape[0]), b)
-        return lo <= hi
+    def feasible(b):  # (n,): an admissible s̈ exists at b
+        return jnp.max(-reach - drift * b[:, None], 1) <= jnp.min(reach - drift * b[:, None], 1)
 
     cap = (limits.max_rate / jnp.maximum(jnp.max(jnp.abs(g), 1), tiny)) ** 2
     lo_b, hi_b = jnp.zeros_like(cap), cap
@@ -111,20 +142,33 @@ def phase_plane_guess(table, limits, spans):
         ok = feasible(mid)
         lo_b, hi_b = jnp.where(ok, mid, lo_b), jnp.where(ok, hi_b, mid)
     cap = jnp.where(feasible(cap), cap, lo_b)
+    den = 1.0 - 2 * ds * drift
+    step_limit = jnp.where(den > 0, 2 * ds * reach / jnp.where(den > 0, den, 1.0), jnp.inf)  # den ≤ 0: no bound
+    gain = jnp.where(den > 0, 1.0 / jnp.where(den > 0, den, 1.0), 0.0)
 
-    def forward(b, k):
-        nxt = jnp.minimum(cap[k + 1], b + 2 * ds * jnp.maximum(bounds(k, b)[1], 0.0))
-        return nxt, nxt
+    def backward(b_next, station):  # controllable set at a station from the one at the next
+        cap_k, gain_k, step_k = station
+        b = jnp.minimum(cap_k, jnp.min(gain_k * b_next + step_k))
+        return b, b
 
-    def backward(b, k):
-        nxt = jnp.minimum(fwd[k - 1], b - 2 * ds * jnp.minimum(bounds(k, b)[0], 0.0))
-        return nxt, nxt
+    def forward(b, station):  # the greatest admissible s̈ that stays controllable
+        reach_k, drift_k, ctrl_next = station
+        accel = jnp.minimum(jnp.min(reach_k - drift_k * b), (ctrl_next - b) / (2 * ds))
+        b = jnp.clip(b + 2 * ds * accel, 0.0, ctrl_next)
+        return b, b
 
     zero = jnp.zeros((), ss.dtype)
-    _, fwd = jax.lax.scan(forward, zero, jnp.arange(ss.shape[0] - 1))
-    fwd = jnp.concatenate([zero[None], fwd])
-    _, bwd = jax.lax.scan(backward, zero, jnp.arange(ss.shape[0] - 1, 0, -1))
-    speed = jnp.sqrt(jnp.maximum(jnp.concatenate([bwd[::-1], zero[None]]), 0.0))
+    _, ctrl = jax.lax.scan(backward, zero, (cap[:-1], gain[:-1], step_limit[:-1]), reverse=True)
+    _, b = jax.lax.scan(forward, zero, (reach[:-1], drift[:-1], jnp.concatenate([ctrl[1:], zero[None]])))
+    return jnp.concatenate([zero[None], b])
+
+
+def phase_plane_guess(table, limits, spans):
+    """Speed shape c (M,) (mean 1): :func:`phase_plane` delayed by SHIFT spans at each end and sampled at the
+    spline's Greville points."""
+    ds, tiny = table.s[1] - table.s[0], 1e-9
+    speed = jnp.sqrt(phase_plane(table, limits))
+    zero = jnp.zeros((), speed.dtype)
     t = jnp.concatenate([zero[None], jnp.cumsum(2 * ds / jnp.maximum(speed[1:] + speed[:-1], tiny))])
     # the spline's first and last three coefficients are pinned at 0 (C2 rest), so it leaves rest about
     # SHIFT spans later than the phase-plane profile: sample that profile on the remaining time
@@ -135,19 +179,22 @@ def phase_plane_guess(table, limits, spans):
 
 
 CHUNK = 100  # Adam steps between convergence checks
-ACCEL_SCALES = (1.0, 0.7, 0.5, 0.35, 0.25, 0.18)  # phase-plane starts tried; gentler ramps suit jerk limits
+ACCEL_SCALES = (1.0,)  # phase-plane starts tried without a jerk limit (more starts measured no better)
+JERK_ACCEL_SCALES = (1.0, 0.7, 0.5, 0.35, 0.25, 0.18)  # a jerk limit is not in the phase plane: gentler ramps
 
 
 def best_start(table, limits, dense, length):
     """The phase-plane start with the least exactly time-scaled duration among versions planned with reduced
-    acceleration limits (a jerk limit is not in the phase plane; slower ramps have less jerk)."""
+    acceleration limits (ACCEL_SCALES, or JERK_ACCEL_SCALES under a jerk limit)."""
+    gains = Gains.of(table, limits.max_jerk is not None)
 
     def candidate(scale):
         c = phase_plane_guess(table, limits._replace(max_accel=limits.max_accel * scale), dense.spans)
-        duration, logs = _ratios(c, table, dense, limits, length)
+        duration, logs = _ratios(c, gains, dense, limits, length)
         return c, jnp.log(duration) + jnp.max(logs)
 
-    cands, values = jax.vmap(candidate)(jnp.asarray(ACCEL_SCALES))
+    scales = ACCEL_SCALES if limits.max_jerk is None else JERK_ACCEL_SCALES
+    cands, values = jax.vmap(candidate)(jnp.asarray(scales))
     return cands[jnp.argmin(values)]
 
 
@@ -155,87 +202,128 @@ def _cosine(x):
     return 0.05 + 0.95 * 0.5 * (1 + jnp.cos(jnp.pi * jnp.minimum(x, 1.0)))
 
 
-def _solve_one(table, length, lr, t_start, t_end, tol, *, local, dense, limits, max_steps, anneal):
-    """Adam in chunks of CHUNK steps until the exact objective log(T·k) on the dense grid improves by less than
-    ``tol`` over a chunk (or ``max_steps``); keeps the best iterate. The temperature anneals geometrically from
-    ``t_start`` to ``t_end`` over ``anneal`` steps while the learning rate follows a cosine from lr to lr/20,
-    where both then stay."""
+def _solve_one(table, length, lr, t_start, t_end, tol, *, local, dense, limits, max_steps, anneal, chunk):
+    """Adam in chunks of ``chunk`` steps until the exact objective log(T·k) on the dense grid improves by less
+    than ``tol`` per 100 steps over a chunk (or ``max_steps``); keeps the best iterate. The temperature anneals
+    geometrically from ``t_start`` to ``t_end`` over ``anneal`` steps while the learning rate follows a cosine
+    from lr to lr/20, where both then stay."""
     c0 = best_start(table, limits, dense, length)
+    gains = Gains.of(table, limits.max_jerk is not None)
     grad = jax.grad(log_scaled_duration)
     opt = optax.chain(optax.scale_by_adam(), optax.scale_by_schedule(lambda n: -lr * _cosine(n / anneal)))
 
     def exact(c):
-        duration, logs = _ratios(c, table, dense, limits, length)
+        duration, logs = _ratios(c, gains, dense, limits, length)
         return jnp.log(duration) + jnp.max(logs)
 
     def step(state, n):
         c, opt_state = state
         temperature = jnp.maximum(t_end, t_start * (t_end / t_start) ** (n / anneal))
-        updates, opt_state = opt.update(grad(c, table, local, limits, length, temperature), opt_state, c)
+        updates, opt_state = opt.update(grad(c, gains, local, limits, length, temperature), opt_state, c)
         c = optax.projections.projection_non_negative(optax.apply_updates(c, updates))
         return (c / jnp.mean(c), opt_state), None
 
-    def chunk(state):
+    def run_chunk(state):
         c, opt_state, n, best, best_value, _ = state
-        (c, opt_state), _ = jax.lax.scan(step, (c, opt_state), n + jnp.arange(CHUNK))
+        (c, opt_state), _ = jax.lax.scan(step, (c, opt_state), n + jnp.arange(chunk))
         value = exact(c)
         better = value < best_value
-        done = (n + CHUNK >= anneal) & (best_value - value < tol)
+        done = (n + chunk >= anneal) & (best_value - value < tol * chunk / 100)
         best = jnp.where(better, c, best)
-        return c, opt_state, n + CHUNK, best, jnp.minimum(value, best_value), done
+        return c, opt_state, n + chunk, best, jnp.minimum(value, best_value), done
 
     def going(state):
         return (~state[5]) & (state[2] < max_steps)
 
     start = (c0, opt.init(c0), jnp.asarray(0, jnp.int32), c0, exact(c0), jnp.asarray(False))
-    _, _, n, c, _, done = jax.lax.while_loop(going, chunk, start)
-    duration, logs = _ratios(c, table, dense, limits, length)  # exact scaling on 10 points per span
+    _, _, n, c, _, done = jax.lax.while_loop(going, run_chunk, start)
+    duration, logs = _ratios(c, gains, dense, limits, length)  # exact scaling on 10 points per span
     k = jnp.exp(jnp.max(logs))
     return c / k, duration * k, jnp.max(logs), n, done
 
 
-@partial(jax.jit, static_argnames=("local", "dense", "max_steps", "anneal", "batch_size"))
-def _solve_batch(tables, length, lr, t_start, t_end, tol, *, local, dense, limits, max_steps, anneal, batch_size):
+@partial(jax.jit, static_argnames=("local", "dense", "max_steps", "anneal", "chunk", "batch_size", "mesh"))
+def _solve_batch(tables, scalars, limits, *, local, dense, max_steps, anneal, chunk, batch_size, mesh):
     """The batch in one compiled loop, ``batch_size`` formations vmapped at a time (``lax.map``), so each group
-    stops at its own convergence rather than at the slowest formation's."""
-    run = partial(_solve_one, local=local, dense=dense, limits=limits, max_steps=max_steps, anneal=anneal)
-    return jax.lax.map(lambda tab: run(tab, length, lr, t_start, t_end, tol), tables, batch_size=batch_size)
+    stops at its own convergence rather than at the slowest formation's. With a ``mesh`` (several devices) each
+    device maps over its own slice of the batch (``shard_map``)."""
+
+    def mapped(tables, scalars, limits):
+        run = partial(_solve_one, local=local, dense=dense, limits=limits, max_steps=max_steps, anneal=anneal)
+        return jax.lax.map(lambda tab: run(tab, *scalars, chunk=chunk), tables, batch_size=batch_size)
+
+    if mesh is None:
+        return mapped(tables, scalars, limits)
+    batch, whole = jax.sharding.PartitionSpec("batch"), jax.sharding.PartitionSpec()
+    sharded = _shard_map(mapped, mesh=mesh, in_specs=(batch, whole, whole), out_specs=batch)
+    return sharded(tables, scalars, limits)
+
+
+def _shard_map(fn, **kwargs):
+    """``shard_map`` without the replication checks (the loops' carries start replicated and become per-device)."""
+    if hasattr(jax, "shard_map"):
+        return jax.shard_map(fn, check_vma=False, **kwargs)
+    from jax.experimental.shard_map import shard_map  # jax < 0.6
+
+    return shard_map(fn, check_rep=False, **kwargs)
+
+
+def _spread(tables):
+    """(tables, mesh, B): the batch padded to a multiple of the devices and placed across them (one device or a
+    batch of one: unchanged, mesh None)."""
+    count = jax.tree.leaves(tables)[0].shape[0]
+    devices = jax.devices()
+    n = min(len(devices), count)
+    if n < 2:
+        return tables, None, count
+    mesh = jax.sharding.Mesh(np.array(devices[:n]), ("batch",))
+    pad = -count % n
+    if pad:
+        tables = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, 0)]), tables)
+    sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+    return jax.device_put(tables, sharding), mesh, count
 
 
 def solve(tables, spans, length, limits, options, points_per_span):
     """Batched solve: returns (c (B, M), T (B,), status tuple, message tuple, Adam steps (B,))."""
-    # without a jerk limit the phase-plane start is within ~0.2% of the optimum: a short, gentle polish; a jerk
-    # limit (absent from the phase plane) needs a long anneal from a smoother objective
-    # CPU: one formation at a time in the compiled loop was fastest (256 formations: 23.9 s against 29.4 s with 8
-    # vmapped and 30.7 s fully vmapped; one formation's grid stays in cache); accelerators want wide vmaps
+    # without a jerk limit the phase-plane start is within 0.4-6% of the optimum (the spline rounds the profile's
+    # corners): a short, gentle polish, checked every 20 steps (measured on 2 tracks x 3 cases x 120/200 spans:
+    # within 0.15% of CasADi, 80-540 steps); a jerk limit (absent from the phase plane) needs a long anneal from
+    # a smoother objective
+    # CPU: one formation at a time in the compiled loop (vmapping 4-16 measured within noise; one formation's
+    # grid stays in cache); accelerators want wide vmaps
     batch_size = 1 if jax.default_backend() == "cpu" else 256
-    defaults = dict(max_steps=4000, anneal=200, lr=0.002, t_start=0.005, t_end=2e-4, tol=1e-4, batch_size=batch_size)
+    defaults = dict(
+        max_steps=4000, anneal=40, chunk=20, lr=0.002, t_start=0.005, t_end=2e-4, tol=1e-4, batch_size=batch_size
+    )
     if limits.max_jerk is not None:
-        defaults.update(anneal=3000, lr=0.01, t_start=0.05)
+        defaults.update(anneal=3000, chunk=CHUNK, lr=0.01, t_start=0.05)
+    unknown = sorted(set(options) - set(defaults))
+    if unknown:
+        raise ValueError(f"options={unknown} are not optax options; choose from {sorted(defaults)}")
     opts = {**defaults, **options}
     max_steps, anneal = int(opts["max_steps"]), int(opts["anneal"])
     lr, t_start, t_end, tol = (float(opts[k]) for k in ("lr", "t_start", "t_end", "tol"))
     local, dense = _spline.local_basis(spans, points_per_span), _spline.local_basis(spans, 10)
-    c, duration, log_k, steps, done = _solve_batch(
+    tables, mesh, count = _spread(tables)
+    out = _solve_batch(
         tables,
-        length,
-        lr,
-        t_start,
-        t_end,
-        tol,
+        tuple(jnp.asarray(x) for x in (length, lr, t_start, t_end, tol)),
+        TracedLimits.of(limits),
         local=local,
         dense=dense,
-        limits=TracedLimits.of(limits),
         max_steps=max_steps,
         anneal=anneal,
+        chunk=int(opts["chunk"]),
         batch_size=int(opts["batch_size"]),
+        mesh=mesh,
     )
-    c, duration, steps, done = np.asarray(c), np.asarray(duration), np.asarray(steps), np.asarray(done)
+    c, duration, log_k, steps, done = (np.asarray(x)[:count] for x in out)
     ok = np.isfinite(duration) & np.all(np.isfinite(c), axis=-1) & np.isfinite(np.asarray(log_k))
     status = tuple(("converged" if d else "max_iterations") if o else "failed" for o, d in zip(ok, done, strict=True))
     message = tuple(
         (
-            f"Adam converged in {n} steps (the minimum time changed by < {tol:g} relative over {CHUNK} steps)"
+            f"Adam converged in {n} steps (the minimum time improved by < {tol:g} relative per 100 steps)"
             if d
             else f"Adam did not converge in {max_steps} steps (limits hold after the exact time-scaling)"
         )

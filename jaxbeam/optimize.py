@@ -198,6 +198,7 @@ def time_optimal(
     length = float(track.length)
     say("building the path table g(s) by autodiff")
     table = path_table(formation, track, points=table_points, beta_f0=beta_f0)
+    jax.block_until_ready(table)  # dispatch is asynchronous: keep the table's cost out of solve_time_s
     context = dict(
         formation=formation,
         track=track,
@@ -292,12 +293,17 @@ def duration_gradient(result: OptimizeResult) -> Formation:
         return path_table(f, ctx["track"], points=ctx["table_points"], beta_f0=ctx["beta_f0"])
 
     if result.backend == "optax":  # unconstrained min of T·k_τ: dT*/dθ = T*·∂ log k_τ/∂θ at the optimum
-        from jaxbeam._optax_backend import log_scaled_duration
+        from jaxbeam._optax_backend import Gains, log_scaled_duration
 
         length = float(ctx["track"].length)
         t_end = float(ctx.get("options", {}).get("t_end", 2e-4))
         local = _spline.local_basis(basis.spans, ctx["points_per_span"])
-        grad = jax.grad(lambda f: log_scaled_duration(c / jnp.mean(c), table(f), local, limits, length, t_end))
+        jerk = limits.max_jerk is not None
+
+        def objective(f):
+            return log_scaled_duration(c / jnp.mean(c), Gains.of(table(f), jerk), local, limits, length, t_end)
+
+        grad = jax.grad(objective)
         return jax.tree.map(lambda g: g * duration, grad(ctx["formation"]))
     lam = jnp.asarray(result.multipliers)
     return jax.grad(lambda f: lam @ constraint_rows(c, duration, table(f), basis, limits))(ctx["formation"])

@@ -93,6 +93,33 @@ def test_jerk_limit_slows_and_holds(formation, track, solved):
     assert abs(float(other.duration) / float(res.duration) - 1) < 0.01
 
 
+def test_phase_plane_start_meets_every_limit_where_acceleration_is_forced():
+    """High limits on a tight track: at the curvature ramps some wheel forces s̈ > 0 (its lower bound is
+    positive). The TOPP-RA-style passes honour it at every station and match toppra's time; a start that
+    clipped that bound at 0 was 32% slow after time-scaling, and the optax solve then stayed 1% above CasADi."""
+    from jaxbeam._optax_backend import TracedLimits, phase_plane
+
+    track = jb.make_track(
+        [jb.Straight(0.5), jb.Corner(0.4, np.pi / 2, 0.2), jb.Straight(0.3), jb.Corner(0.5, -np.pi / 2, 0.2)]
+        + [jb.Straight(0.4)]
+    )
+    f, limits = jb.Formation(), jb.WheelLimits(100.0, 400.0)
+    table = path_table(f, track)
+    b = np.asarray(phase_plane(table, TracedLimits.of(limits)))
+    ss, g, dg = np.asarray(table.s), np.asarray(table.g), np.asarray(table.dg)
+    g, dg = g.reshape(ss.size, -1), dg.reshape(ss.size, -1)
+    accel = dg[:-1] * b[:-1, None] + g[:-1] * (np.diff(b) / (2 * (ss[1] - ss[0])))[:, None]
+    assert np.max(np.abs(accel)) <= limits.max_accel * (1 + 1e-9)
+    assert np.max(np.abs(g) * np.sqrt(b)[:, None]) <= limits.max_rate * (1 + 1e-9)
+    t = np.sum(2 * np.diff(ss) / np.maximum(np.sqrt(b[1:]) + np.sqrt(b[:-1]), 1e-12))
+    bound = toppra_lower_bound(table, limits, grid=800)
+    assert abs(t / bound - 1) < 0.01
+    res = {b: opt.time_optimal(f, track, limits, backend=b, intervals=200) for b in ("casadi", "optax")}
+    assert res["optax"].status == "converged", res["optax"].message
+    assert abs(float(res["optax"].duration) / float(res["casadi"].duration) - 1) < 0.005
+    assert bound * (1 - 1e-3) <= float(res["casadi"].duration) <= bound * 1.02
+
+
 def test_batched_optax_equals_per_formation(track):
     fs = [jb.Formation(hitch_offset=h) for h in (0.08, 0.2)]
     batch = opt.time_optimal(jb.stack(fs), track, LIMITS, backend="optax", intervals=60)
@@ -146,6 +173,43 @@ def test_bad_optimiser_arguments(formation, track):
         opt.time_optimal(formation, track, LIMITS, intervals=3)
     with pytest.raises(ValueError, match="optax"):
         opt.time_optimal(jb.stack([formation, formation]), track, LIMITS, backend="casadi")
+
+
+def test_unknown_backend_options_are_rejected(formation, track):
+    for backend, typo in (("optax", "max_step"), ("casadi", "maxiter")):
+        with pytest.raises(ValueError, match=f"{typo}.*choose from"):
+            opt.time_optimal(formation, track, LIMITS, backend=backend, intervals=30, options={typo: 3})
+
+
+@pytest.mark.slow
+def test_batch_spread_over_several_devices_matches_one_device(track):
+    """With several devices (here 2 forced CPU devices in a child process) each maps over its share of the
+    batch; 3 formations exercise the padding. The durations equal the one-device solve."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    hs = (0.08, 0.15, 0.22)
+    code = f"""
+import json, jax
+jax.config.update("jax_enable_x64", True)
+import numpy as np, jaxbeam as jb
+from jaxbeam import optimize as opt
+track = jb.make_track([jb.Straight(0.8), jb.Corner(0.7, np.pi / 2, 0.3), jb.Straight(0.6),
+                       jb.Corner(0.8, -1.0, 0.3), jb.Straight(0.5)])
+fs = jb.stack([jb.Formation(hitch_offset=h) for h in {hs!r}])
+res = opt.time_optimal(fs, track, jb.WheelLimits(8.0, 12.0), backend="optax", intervals=40)
+print(json.dumps({{"devices": jax.device_count(), "durations": np.asarray(res.duration).tolist()}}))
+"""
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    child = json.loads(out.stdout.strip().splitlines()[-1])
+    assert child["devices"] == 2
+    one = opt.time_optimal(
+        jb.stack([jb.Formation(hitch_offset=h) for h in hs]), track, LIMITS, backend="optax", intervals=40
+    )
+    np.testing.assert_allclose(child["durations"], np.asarray(one.duration), rtol=1e-9)
 
 
 def test_non_convergence_is_reported(formation, track):
