@@ -178,7 +178,6 @@ def phase_plane_guess(table, limits, spans):
     return c / jnp.mean(c)
 
 
-CHUNK = 100  # Adam steps between convergence checks
 ACCEL_SCALES = (1.0,)  # phase-plane starts tried without a jerk limit (more starts measured no better)
 JERK_ACCEL_SCALES = (1.0, 0.7, 0.5, 0.35, 0.25, 0.18)  # a jerk limit is not in the phase plane: gentler ramps
 
@@ -287,17 +286,17 @@ def _spread(tables):
 def solve(tables, spans, length, limits, options, points_per_span):
     """Batched solve: returns (c (B, M), T (B,), status tuple, message tuple, Adam steps (B,))."""
     # without a jerk limit the phase-plane start is within 0.4-6% of the optimum (the spline rounds the profile's
-    # corners): a short, gentle polish, checked every 20 steps (measured on 2 tracks x 3 cases x 120/200 spans:
-    # within 0.15% of CasADi, 80-540 steps); a jerk limit (absent from the phase plane) needs a long anneal from
-    # a smoother objective
+    # corners): a short, gentle polish, checked every 10 steps (measured on 2 tracks x 3 cases x 120/200 spans:
+    # within 0.16% of CasADi in 50-510 steps; 300+ steps before); a jerk limit (absent from the phase plane)
+    # needs a long anneal from a smoother objective
     # CPU: one formation at a time in the compiled loop (vmapping 4-16 measured within noise; one formation's
     # grid stays in cache); accelerators want wide vmaps
     batch_size = 1 if jax.default_backend() == "cpu" else 256
     defaults = dict(
-        max_steps=4000, anneal=40, chunk=20, lr=0.002, t_start=0.005, t_end=2e-4, tol=1e-4, batch_size=batch_size
+        max_steps=4000, anneal=30, chunk=10, lr=0.002, t_start=0.008, t_end=2e-4, tol=1e-4, batch_size=batch_size
     )
     if limits.max_jerk is not None:
-        defaults.update(anneal=3000, chunk=CHUNK, lr=0.01, t_start=0.05)
+        defaults.update(anneal=3000, chunk=100, lr=0.01, t_start=0.05)
     unknown = sorted(set(options) - set(defaults))
     if unknown:
         raise ValueError(f"options={unknown} are not optax options; choose from {sorted(defaults)}")
