@@ -2,15 +2,31 @@
 CasADi at 500 intervals; batched optax over 256 formations vs 256 sequential toppra solves.
 
 Solver set-up (CasADi's symbolic NLP build, XLA compilation) is reported apart from solve time.
-Run: ``python benchmarks/optimize.py [--batch 256]``. Prints JSON.
+Run: ``python benchmarks/optimize.py [--batch 256] [--cpu-devices 2]``. Prints JSON. ``--cpu-devices N`` splits
+the CPU into N XLA devices (``--xla_force_host_platform_device_count``), over which the batched optax solve
+spreads its formations; toppra runs sequentially on one core either way.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
 
-import jax
+
+def _cpu_devices(argv) -> int:
+    """``--cpu-devices N`` must take effect before JAX starts, so it is read ahead of the other arguments."""
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--cpu-devices", type=int, default=1)
+    return parser.parse_known_args(argv)[0].cpu_devices
+
+
+if __name__ == "__main__" and _cpu_devices(sys.argv[1:]) > 1:
+    flags = os.environ.get("XLA_FLAGS", "")
+    os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={_cpu_devices(sys.argv[1:])}"
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
@@ -32,6 +48,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--intervals", type=int, default=200)
+    parser.add_argument("--cpu-devices", type=int, default=1, help="XLA CPU devices for the batched solve")
     args = parser.parse_args(argv)
     track = jb.corner_track()
     f = jb.Formation()
@@ -70,6 +87,8 @@ def main(argv=None):
     res = opt.time_optimal(fs, track, limits, backend="optax", intervals=args.intervals)
     out["batched"] = {
         "batch": args.batch,
+        "devices": jax.device_count(),
+        "optax_steps_mean": float(np.mean(res.iterations)),
         "optax_first_call_s": first,
         "optax_solve_s": res.solve_time_s,
         "toppra_sequential_s": out_top,
