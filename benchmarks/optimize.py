@@ -2,9 +2,10 @@
 CasADi at 500 intervals; batched optax over 256 formations vs 256 sequential toppra solves.
 
 Solver set-up (CasADi's symbolic NLP build, XLA compilation) is reported apart from solve time.
-Run: ``python benchmarks/optimize.py [--batch 256] [--cpu-devices 2]``. Prints JSON. ``--cpu-devices N`` splits
-the CPU into N XLA devices (``--xla_force_host_platform_device_count``), over which the batched optax solve
-spreads its formations; toppra runs sequentially on one core either way.
+Run: ``python benchmarks/optimize.py [--batch 256] [--cpu-devices N]``. Prints JSON. ``--cpu-devices N`` (default:
+every core) splits the CPU into N XLA devices (``--xla_force_host_platform_device_count``), over which the batched
+optax solve spreads its formations, as it would over several GPUs; ``--cpu-devices 1`` measures one device.
+toppra runs sequentially on one core either way; single-formation solves use one device.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import time
 def _cpu_devices(argv) -> int:
     """``--cpu-devices N`` must take effect before JAX starts, so it is read ahead of the other arguments."""
     parser = argparse.ArgumentParser(add_help=False)
-    parser.add_argument("--cpu-devices", type=int, default=1)
+    parser.add_argument("--cpu-devices", type=int, default=os.cpu_count() or 1)
     return parser.parse_known_args(argv)[0].cpu_devices
 
 
@@ -48,7 +49,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--intervals", type=int, default=200)
-    parser.add_argument("--cpu-devices", type=int, default=1, help="XLA CPU devices for the batched solve")
+    parser.add_argument("--cpu-devices", type=int, default=os.cpu_count() or 1, help="XLA CPU devices (batch)")
     args = parser.parse_args(argv)
     track = jb.corner_track()
     f = jb.Formation()
