@@ -283,8 +283,30 @@ def _spread(tables):
     return jax.device_put(tables, sharding), mesh, count
 
 
+def _check_options(opts):
+    """Clear errors for option values that would hang or break the loop (chunk 0 never advances)."""
+    for key, low in (("max_steps", 0), ("anneal", 1), ("chunk", 1), ("batch_size", 1)):
+        value = opts[key]
+        if not isinstance(value, int | np.integer) or value < low:
+            raise ValueError(f"options[{key!r}]={value!r} must be an integer >= {low}")
+    for key in ("lr", "t_start", "t_end", "tol"):
+        value = opts[key]
+        if not isinstance(value, int | float | np.floating) or not np.isfinite(value) or value < 0:
+            raise ValueError(f"options[{key!r}]={value!r} must be a finite number >= 0")
+    if not 0 < opts["t_end"] <= opts["t_start"]:
+        raise ValueError(f"options t_start={opts['t_start']!r}, t_end={opts['t_end']!r}: need 0 < t_end <= t_start")
+    if opts["lr"] <= 0:
+        raise ValueError(f"options['lr']={opts['lr']!r} must be > 0")
+
+
 def solve(tables, spans, length, limits, options, points_per_span):
-    """Batched solve: returns (c (B, M), T (B,), status tuple, message tuple, Adam steps (B,))."""
+    """Batched solve: returns (c (B, M), T (B,), status tuple, message tuple, Adam steps (B,)).
+
+    ``options``: ``max_steps`` (Adam steps at most), ``anneal`` (steps over which the temperature falls from
+    ``t_start`` to ``t_end`` and the learning rate ``lr`` follows its cosine), ``chunk`` (steps between checks
+    of the exact minimum time), ``tol`` (relative improvement per 100 steps below which the solve stops),
+    ``batch_size`` (formations vmapped at a time). Defaults are set below, per jerk / no jerk limit.
+    """
     # without a jerk limit the phase-plane start is within 0.4-6% of the optimum (the spline rounds the profile's
     # corners): a short, gentle polish, checked every 10 steps (measured on 2 tracks x 3 cases x 120/200 spans:
     # within 0.16% of CasADi in 50-510 steps; 300+ steps before); a jerk limit (absent from the phase plane)
@@ -301,6 +323,7 @@ def solve(tables, spans, length, limits, options, points_per_span):
     if unknown:
         raise ValueError(f"options={unknown} are not optax options; choose from {sorted(defaults)}")
     opts = {**defaults, **options}
+    _check_options(opts)
     max_steps, anneal = int(opts["max_steps"]), int(opts["anneal"])
     lr, t_start, t_end, tol = (float(opts[k]) for k in ("lr", "t_start", "t_end", "tol"))
     local, dense = _spline.local_basis(spans, points_per_span), _spline.local_basis(spans, 10)

@@ -179,7 +179,8 @@ def time_optimal(
             re-checks on 10 points per span.
         table_points: stations of the path table g(s). beta_f0: initial junction angles (default 0).
         options: backend options (casadi: ``ipopt`` dict, ``max_iter``, ``refine`` rounds, ``refine_tol``;
-            optax: ``max_steps``, ``anneal``, ``lr``, ``t_start``, ``t_end``, ``tol``, see ``_optax_backend``).
+            optax: ``max_steps``, ``anneal``, ``chunk``, ``lr``, ``t_start``, ``t_end``, ``tol``, ``batch_size``,
+            see ``_optax_backend.solve``; unknown keys are an error).
         progress: optional callable(str) for stage messages.
 
     Returns:

@@ -179,6 +179,9 @@ def test_unknown_backend_options_are_rejected(formation, track):
     for backend, typo in (("optax", "max_step"), ("casadi", "maxiter")):
         with pytest.raises(ValueError, match=f"{typo}.*choose from"):
             opt.time_optimal(formation, track, LIMITS, backend=backend, intervals=30, options={typo: 3})
+    for bad, needle in (({"chunk": 0}, "chunk"), ({"lr": float("nan")}, "lr"), ({"t_end": 1.0}, "t_end")):
+        with pytest.raises(ValueError, match=needle):
+            opt.time_optimal(formation, track, LIMITS, backend="optax", intervals=30, options=bad)
 
 
 @pytest.mark.slow
