@@ -97,7 +97,8 @@ def test_phase_plane_start_meets_every_limit_where_acceleration_is_forced():
     """High limits on a tight track: at the curvature ramps some wheel forces s̈ > 0 (its lower bound is
     positive). The TOPP-RA-style passes honour it at every station and match toppra's time; a start that
     clipped that bound at 0 was 32% slow after time-scaling, and the optax solve then stayed 1% above CasADi."""
-    from jaxbeam._optax_backend import TracedLimits, phase_plane
+    from jaxbeam._optax_backend import TracedLimits
+    from jaxbeam._phase_plane import phase_plane
 
     track = jb.make_track(
         [jb.Straight(0.5), jb.Corner(0.4, np.pi / 2, 0.2), jb.Straight(0.3), jb.Corner(0.5, -np.pi / 2, 0.2)]

@@ -1,0 +1,92 @@
+"""The phase-plane (TOPP) profile of a path table in JAX, and its sampling as a spline speed shape.
+
+The time-optimal profile under rate and acceleration limits alone, by reachability passes in the manner of
+TOPP-RA: the velocity limit curve, a backward ``lax.scan`` for the controllable sets, a forward one for the
+greatest admissible path acceleration. It meets every limit at the table's stations and its time is within 1%
+of toppra's on the benchmark cases. Both backends start from it (:func:`jaxbeam._optax_backend.best_start`).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxbeam import _spline
+
+
+def _greville(spans):
+    t = _spline._knots(spans)
+    k = _spline.DEGREE
+    g = np.array([t[i + 1 : i + k + 1].mean() for i in range(t.size - k - 1)])
+    return g[k:-k]
+
+
+SHIFT = 1.0  # spans by which the phase-plane profile is delayed at each end (measured best of 0, 1, 1.5, 2, 3)
+
+
+def phase_plane(table, limits):
+    """The phase-plane (TOPP) profile b = ṡ² (stations,) on the path table under the rate and acceleration limits.
+
+    With b = ṡ², wheel w's |g'_w·b + g_w·s̈| ≤ max_accel bounds s̈ between L_w(b) = -reach_w - drift_w·b and
+    U_w(b) = reach_w - drift_w·b (reach = max_accel/|g|, drift = g'/g). The velocity limit curve b ≤ cap(s) is
+    the rate limit and the largest b with max_w L_w ≤ min_w U_w (bisection). Then, as in reachability-based
+    TOPP (TOPP-RA), a backward ``lax.scan`` finds the controllable set, the largest b at each station from which
+    some admissible s̈ (including a *forced* acceleration, L_w > 0) reaches the next station's set,
+    b_k ≤ (B_{k+1} + 2·ds·reach_w)/(1 - 2·ds·drift_w); a forward pass takes the greatest admissible s̈ that
+    stays inside it, so consecutive stations satisfy every wheel's acceleration limit with
+    s̈ = (b_{k+1} - b_k)/(2·ds).
+    """
+    ss = table.s
+    n = ss.shape[0]
+    ds = ss[1] - ss[0]
+    g = table.g.reshape(n, -1)
+    dg = table.dg.reshape(n, -1)
+    tiny = 1e-9
+    safe = jnp.where(jnp.abs(g) > tiny, g, tiny)
+    reach, drift = limits.max_accel / jnp.abs(safe), dg / safe  # s̈ ∈ [-reach - drift·b, reach - drift·b]
+
+    def feasible(b):  # (n,): an admissible s̈ exists at b
+        return jnp.max(-reach - drift * b[:, None], 1) <= jnp.min(reach - drift * b[:, None], 1)
+
+    cap = (limits.max_rate / jnp.maximum(jnp.max(jnp.abs(g), 1), tiny)) ** 2
+    lo_b, hi_b = jnp.zeros_like(cap), cap
+    for _ in range(24):  # the velocity-limit curve from the accelerations, below the rate cap
+        mid = 0.5 * (lo_b + hi_b)
+        ok = feasible(mid)
+        lo_b, hi_b = jnp.where(ok, mid, lo_b), jnp.where(ok, hi_b, mid)
+    cap = jnp.where(feasible(cap), cap, lo_b)
+    den = 1.0 - 2 * ds * drift
+    step_limit = jnp.where(den > 0, 2 * ds * reach / jnp.where(den > 0, den, 1.0), jnp.inf)  # den ≤ 0: no bound
+    gain = jnp.where(den > 0, 1.0 / jnp.where(den > 0, den, 1.0), 0.0)
+
+    def backward(b_next, station):  # controllable set at a station from the one at the next
+        cap_k, gain_k, step_k = station
+        b = jnp.minimum(cap_k, jnp.min(gain_k * b_next + step_k))
+        return b, b
+
+    def forward(b, station):  # the greatest admissible s̈ that stays controllable
+        reach_k, drift_k, ctrl_next = station
+        accel = jnp.minimum(jnp.min(reach_k - drift_k * b), (ctrl_next - b) / (2 * ds))
+        b = jnp.clip(b + 2 * ds * accel, 0.0, ctrl_next)
+        return b, b
+
+    zero = jnp.zeros((), ss.dtype)
+    _, ctrl = jax.lax.scan(backward, zero, (cap[:-1], gain[:-1], step_limit[:-1]), reverse=True)
+    _, b = jax.lax.scan(forward, zero, (reach[:-1], drift[:-1], jnp.concatenate([ctrl[1:], zero[None]])))
+    return jnp.concatenate([zero[None], b])
+
+
+def phase_plane_guess(table, limits, spans):
+    """Speed shape c (M,) (mean 1): :func:`phase_plane` delayed by SHIFT spans at each end and sampled at the
+    spline's Greville points."""
+    ds, tiny = table.s[1] - table.s[0], 1e-9
+    speed = jnp.sqrt(phase_plane(table, limits))
+    zero = jnp.zeros((), speed.dtype)
+    t = jnp.concatenate([zero[None], jnp.cumsum(2 * ds / jnp.maximum(speed[1:] + speed[:-1], tiny))])
+    # the spline's first and last three coefficients are pinned at 0 (C2 rest), so it leaves rest about
+    # SHIFT spans later than the phase-plane profile: sample that profile on the remaining time
+    shift = SHIFT / spans
+    tau = np.clip((_greville(spans) - shift) / (1 - 2 * shift), 0.0, 1.0)
+    c = jnp.interp(jnp.asarray(tau) * t[-1], t, speed)
+    return c / jnp.mean(c)
