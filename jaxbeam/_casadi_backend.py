@@ -91,12 +91,16 @@ def _carry_multipliers(old_tau, new_tau, lam_g, lam_x, n_eq, m, wheels):
 OPTIONS = ("ipopt", "max_iter", "refine", "refine_tol")
 
 
-def solve(table, basis, length, limits, c0, d0, options):
-    """Returns (c, T, multipliers in constraint_rows order on the final basis, iterations, status, message,
-    final basis)."""
+def check_options(options):
+    """Unknown option keys are an error naming the valid ones (they would be silently ignored)."""
     unknown = sorted(set(options) - set(OPTIONS))
     if unknown:
         raise ValueError(f"options={unknown} are not casadi options; choose from {list(OPTIONS)}")
+
+
+def solve(table, basis, length, limits, c0, d0, options):
+    """Returns (c, T, multipliers in constraint_rows order on the final basis, iterations, status, message,
+    final basis); ``options`` checked by :func:`check_options`."""
     ss = np.asarray(table.s, float)
     wheels = int(np.prod(np.shape(table.g)[1:]))
     gains = [

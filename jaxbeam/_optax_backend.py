@@ -30,6 +30,7 @@ import optax
 
 from jaxbeam import _spline
 from jaxbeam._phase_plane import phase_plane_guess
+from jaxbeam.path import cell
 
 
 class TracedLimits(NamedTuple):
@@ -62,10 +63,7 @@ class Gains(NamedTuple):
 
     def at(self, s):
         """Linear interpolation at path positions ``s`` (P,): per kind, the list of per-wheel gains (P,)."""
-        n = self.columns.shape[-1]
-        x = jnp.clip(s / self.ds, 0.0, n - 1.0)
-        k = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, n - 2)
-        u = x - k
+        k, u = cell(s, self.ds, self.columns.shape[-1])
         return [[col[k] + (col[k + 1] - col[k]) * u for col in kind] for kind in self.columns]
 
 
@@ -100,14 +98,15 @@ def log_scaled_duration(c, gains, local, limits, length, temperature):
     return jnp.log(duration) + temperature * jax.nn.logsumexp(logs / temperature)
 
 
+T_END = 2e-4  # final log-sum-exp temperature (duration_gradient differentiates the objective at it)
 ACCEL_SCALES = (1.0,)  # phase-plane starts tried without a jerk limit (more starts measured no better)
 JERK_ACCEL_SCALES = (1.0, 0.7, 0.5, 0.35, 0.25, 0.18)  # a jerk limit is not in the phase plane: gentler ramps
 
 
-def best_start(table, limits, dense, length):
+def best_start(table, gains, limits, dense, length):
     """The phase-plane start with the least exactly time-scaled duration among versions planned with reduced
-    acceleration limits (ACCEL_SCALES, or JERK_ACCEL_SCALES under a jerk limit)."""
-    gains = Gains.of(table, limits.max_jerk is not None)
+    acceleration limits (ACCEL_SCALES, or JERK_ACCEL_SCALES under a jerk limit); ``gains``: the table's
+    :class:`Gains`."""
 
     def candidate(scale):
         c = phase_plane_guess(table, limits._replace(max_accel=limits.max_accel * scale), dense.spans)
@@ -128,8 +127,8 @@ def _solve_one(table, length, lr, t_start, t_end, tol, *, local, dense, limits, 
     than ``tol`` per 100 steps over a chunk (or ``max_steps``); keeps the best iterate. The temperature anneals
     geometrically from ``t_start`` to ``t_end`` over ``anneal`` steps while the learning rate follows a cosine
     from lr to lr/20, where both then stay."""
-    c0 = best_start(table, limits, dense, length)
     gains = Gains.of(table, limits.max_jerk is not None)
+    c0 = best_start(table, gains, limits, dense, length)
     grad = jax.grad(log_scaled_duration)
     opt = optax.chain(optax.scale_by_adam(), optax.scale_by_schedule(lambda n: -lr * _cosine(n / anneal)))
 
@@ -237,7 +236,7 @@ def solve(tables, spans, length, limits, options, points_per_span):
     # grid stays in cache); accelerators want wide vmaps
     batch_size = 1 if jax.default_backend() == "cpu" else 256
     defaults = dict(
-        max_steps=4000, anneal=30, chunk=10, lr=0.002, t_start=0.008, t_end=2e-4, tol=1e-4, batch_size=batch_size
+        max_steps=4000, anneal=30, chunk=10, lr=0.002, t_start=0.008, t_end=T_END, tol=1e-4, batch_size=batch_size
     )
     if limits.max_jerk is not None:
         defaults.update(anneal=3000, chunk=100, lr=0.01, t_start=0.05)

@@ -131,9 +131,11 @@ def _initial_guess(table, basis, length, limits):
 
 @partial(jax.jit, static_argnames=("spans",))
 def _phase_plane(table, limits, length, spans):
-    from jaxbeam._optax_backend import best_start
+    from jaxbeam._optax_backend import Gains, best_start
 
-    return best_start(table, limits, _spline.local_basis(spans, 10), length)
+    return best_start(
+        table, Gains.of(table, limits.max_jerk is not None), limits, _spline.local_basis(spans, 10), length
+    )
 
 
 def _sample(basis, c, duration, n=None):
@@ -211,8 +213,9 @@ def time_optimal(
     )
     t0 = time.perf_counter()
     if backend == "casadi":
-        from jaxbeam._casadi_backend import solve
+        from jaxbeam._casadi_backend import check_options, solve
 
+        check_options(options or {})  # before the start's compile, not after
         c0, d0 = _initial_guess(table, basis, length, limits)
         say("solving the NLP with IPOPT")
         c, duration, lam, iters, status, message, basis = solve(table, basis, length, limits, c0, d0, options or {})
@@ -294,10 +297,10 @@ def duration_gradient(result: OptimizeResult) -> Formation:
         return path_table(f, ctx["track"], points=ctx["table_points"], beta_f0=ctx["beta_f0"])
 
     if result.backend == "optax":  # unconstrained min of T·k_τ: dT*/dθ = T*·∂ log k_τ/∂θ at the optimum
-        from jaxbeam._optax_backend import Gains, log_scaled_duration
+        from jaxbeam._optax_backend import T_END, Gains, log_scaled_duration
 
         length = float(ctx["track"].length)
-        t_end = float(ctx.get("options", {}).get("t_end", 2e-4))
+        t_end = float(ctx.get("options", {}).get("t_end", T_END))
         local = _spline.local_basis(basis.spans, ctx["points_per_span"])
         jerk = limits.max_jerk is not None
 

@@ -41,11 +41,17 @@ class PathTable:
 
     def at(self, s):
         """Linear interpolation of (g, g', g'') at path positions ``s`` (P,): each (P, n, 2)."""
-        ds = self.s[1] - self.s[0]
-        x = jnp.clip(s / ds, 0.0, self.s.shape[0] - 1.0)
-        k = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, self.s.shape[0] - 2)
-        u = (x - k)[:, None, None]
+        k, u = cell(s, self.s[1] - self.s[0], self.s.shape[0])
+        u = u[:, None, None]
         return tuple(v[k] * (1 - u) + v[k + 1] * u for v in (self.g, self.dg, self.ddg))
+
+
+def cell(s, ds, n):
+    """Station index k (P,) and fraction u ∈ [0, 1] of path positions ``s`` (P,) on ``n`` uniform stations
+    ``ds`` apart, clamped to the table (linear interpolation is v[k]·(1 - u) + v[k + 1]·u)."""
+    x = jnp.clip(s / ds, 0.0, n - 1.0)
+    k = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, n - 2)
+    return k, x - k
 
 
 def unit_speed_profile(length) -> Profile:
