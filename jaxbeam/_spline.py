@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import NamedTuple
 
 import numpy as np
 from scipy.interpolate import BSpline
@@ -128,16 +129,52 @@ class LocalBasis:
 
     def evaluate(self, c):
         """(S, v, v', v'') at the spans·pps points from the free coefficients c (M,) (JAX, vmap-able)."""
+        return _evaluate(c, self.L0, self.L1, self.L2, self.Lint, self.W)
+
+    def select(self, index):
+        """:class:`LocalPoints`: the same basis at ``index`` (spans, m) of each span's pps points (JAX). One
+        gather of contiguous 16-vectors (the 4 functions' value, 2 derivatives and integral at a point)."""
         import jax.numpy as jnp
 
-        zeros = jnp.zeros(DEGREE, c.dtype)
-        full = jnp.concatenate([zeros, c, zeros])
-        windows = jnp.stack([full[i : i + self.spans] for i in range(DEGREE + 1)], 1)  # (spans, 4)
-        local = [jnp.einsum("ji,jiq->jq", windows, jnp.asarray(m)).reshape(-1) for m in (self.L0, self.L1, self.L2)]
-        span_integral = jnp.sum(windows * jnp.asarray(self.W), 1)
-        start = jnp.cumsum(span_integral) - span_integral
-        S = (start[:, None] + jnp.einsum("ji,jiq->jq", windows, jnp.asarray(self.Lint))).reshape(-1)
-        return (S, *local)
+        spans, m = index.shape
+        rows = jnp.asarray(self.packed)[(jnp.arange(spans)[:, None] * self.pps + index).reshape(-1)]
+        L0, L1, L2, Lint = jnp.moveaxis(rows.reshape(spans, m, 4, DEGREE + 1), (1, 2), (3, 0))
+        return LocalPoints(L0, L1, L2, Lint, jnp.asarray(self.W), self.w)
+
+    @functools.cached_property
+    def packed(self) -> np.ndarray:
+        """(spans·pps, 16): per point, the (L0, L1, L2, Lint) columns of its span's 4 functions, contiguous."""
+        stacked = np.stack([self.L0, self.L1, self.L2, self.Lint])  # (4, spans, 4, pps)
+        return np.ascontiguousarray(stacked.transpose(1, 3, 0, 2).reshape(self.spans * self.pps, -1))
+
+
+class LocalPoints(NamedTuple):
+    """A :class:`LocalBasis` restricted to m of each span's points (arrays (spans, 4, m); a pytree)."""
+
+    L0: object
+    L1: object
+    L2: object
+    Lint: object
+    W: object
+    w: np.ndarray
+
+    def evaluate(self, c):
+        """(S, v, v', v'') at the selected spans·m points (span-major)."""
+        return _evaluate(c, self.L0, self.L1, self.L2, self.Lint, self.W)
+
+
+def _evaluate(c, L0, L1, L2, Lint, W):
+    import jax.numpy as jnp
+
+    spans = W.shape[0]
+    zeros = jnp.zeros(DEGREE, c.dtype)
+    full = jnp.concatenate([zeros, c, zeros])
+    windows = jnp.stack([full[i : i + spans] for i in range(DEGREE + 1)], 1)  # (spans, 4)
+    local = [jnp.einsum("ji,jiq->jq", windows, jnp.asarray(m)).reshape(-1) for m in (L0, L1, L2)]
+    span_integral = jnp.sum(windows * jnp.asarray(W), 1)
+    start = jnp.cumsum(span_integral) - span_integral
+    S = (start[:, None] + jnp.einsum("ji,jiq->jq", windows, jnp.asarray(Lint))).reshape(-1)
+    return (S, *local)
 
 
 @functools.lru_cache(maxsize=16)
