@@ -11,7 +11,9 @@ temperature anneals towards 0, and its softmax weights converge to the active li
 
 The solve starts from a phase-plane (TOPP) profile computed in JAX (:mod:`jaxbeam._phase_plane`), sampled at
 the spline's Greville points. The spline is evaluated span by
-span (:class:`~jaxbeam._spline.LocalBasis`, 4 multiply-adds a point), and the whole solve (start, Adam in
+span (:class:`~jaxbeam._spline.LocalBasis`, 4 multiply-adds a point); the gradient sees only the few points of
+each span nearest their limits, re-chosen at every check of the exact objective on the dense grid (a limit's
+maximum within a span moves little over a few steps). The whole solve (start, Adam in
 ``lax.scan`` chunks inside a ``lax.while_loop`` until converged, exact final time-scaling) is one jitted
 function mapped over formations (``lax.map``, ``batch_size`` of them ``vmap``-ed at a time; with several
 devices, each maps over its share of the batch through ``shard_map``). One formation runs as a batch of one,
@@ -29,6 +31,7 @@ import numpy as np
 import optax
 
 from jaxbeam import _spline
+from jaxbeam._devices import shard_map, spread
 from jaxbeam._phase_plane import phase_plane_guess
 from jaxbeam.path import cell
 
@@ -47,10 +50,11 @@ class TracedLimits(NamedTuple):
 
 
 class Gains(NamedTuple):
-    """The path table's g, g′ (and g″ under a jerk limit) as per-wheel columns (K, W, stations) on the uniform
-    station step ``ds``. Each wheel's gain is interpolated as its own contiguous vector and the maxima over
-    wheels are elementwise: XLA on CPU runs (and differentiates) that about 1.6× faster than maxima over the
-    table's small (n, 2) trailing axes (measured 135 against 223 µs a gradient at 2 000 points)."""
+    """The path table's g, g′ (and g″ under a jerk limit) as per-wheel columns on the uniform station step
+    ``ds``: ``columns`` (K, W, stations - 1, 2) holds each cell's value and slope, so a point's interpolation
+    is one gather of a contiguous pair. Each wheel's gain is its own vector and the maxima over wheels are
+    elementwise: XLA on CPU runs (and differentiates) that about 1.6× faster than maxima over the table's
+    small (n, 2) trailing axes (measured 135 against 223 µs a gradient at 2 000 points)."""
 
     ds: jax.Array
     columns: jax.Array
@@ -59,12 +63,13 @@ class Gains(NamedTuple):
     def of(cls, table, jerk: bool):
         n = table.s.shape[0]
         kinds = (table.g, table.dg, table.ddg)[: 3 if jerk else 2]
-        return cls(table.s[1] - table.s[0], jnp.stack([k.reshape(n, -1).T for k in kinds]))
+        cols = jnp.stack([k.reshape(n, -1).T for k in kinds])  # (K, W, n)
+        return cls(table.s[1] - table.s[0], jnp.stack([cols[..., :-1], cols[..., 1:] - cols[..., :-1]], -1))
 
     def at(self, s):
         """Linear interpolation at path positions ``s`` (P,): per kind, the list of per-wheel gains (P,)."""
-        k, u = cell(s, self.ds, self.columns.shape[-1])
-        return [[col[k] + (col[k + 1] - col[k]) * u for col in kind] for kind in self.columns]
+        k, u = cell(s, self.ds, self.columns.shape[-2] + 1)
+        return [[col[k, 0] + col[k, 1] * u for col in kind] for kind in self.columns]
 
 
 def _ratios(c, gains, local, limits, length):
@@ -118,15 +123,28 @@ def best_start(table, gains, limits, dense, length):
     return cands[jnp.argmin(values)]
 
 
+def _top_points(x, m):
+    """Indices (spans, m) of each row's m largest entries of ``x`` (spans, pps): m masked argmaxes, an order
+    of magnitude faster than ``lax.top_k`` on XLA CPU for these short rows."""
+    picks = []
+    for _ in range(m):
+        i = jnp.argmax(x, 1)
+        picks.append(i)
+        x = jnp.where(jnp.arange(x.shape[1]) == i[:, None], -jnp.inf, x)
+    return jnp.stack(picks, 1)
+
+
 def _cosine(x):
     return 0.05 + 0.95 * 0.5 * (1 + jnp.cos(jnp.pi * jnp.minimum(x, 1.0)))
 
 
-def _solve_one(table, length, lr, t_start, t_end, tol, *, local, dense, limits, max_steps, anneal, chunk):
-    """Adam in chunks of ``chunk`` steps until the exact objective log(T·k) on the dense grid improves by less
-    than ``tol`` per 100 steps over a chunk (or ``max_steps``); keeps the best iterate. The temperature anneals
+def _solve_one(table, length, lr, t_start, t_end, tol, *, active, patience, dense, limits, max_steps, anneal, chunk):
+    """Adam in chunks of ``chunk`` steps, each followed by a check of the exact objective log(T·k) on the
+    ``dense`` grid, until over the last ``patience`` checks the best value improved by less than ``tol`` per 100
+    steps (or ``max_steps``); returns the best iterate, exactly time-scaled. The temperature anneals
     geometrically from ``t_start`` to ``t_end`` over ``anneal`` steps while the learning rate follows a cosine
-    from lr to lr/20, where both then stay."""
+    from lr to lr/20, where both then stay. Between checks the gradient sees only each span's ``active`` dense
+    points that were nearest their limits at the last check (every point when ``active`` ≥ the grid's)."""
     gains = Gains.of(table, limits.max_jerk is not None)
     c0 = best_start(table, gains, limits, dense, length)
     grad = jax.grad(log_scaled_duration)
@@ -134,79 +152,69 @@ def _solve_one(table, length, lr, t_start, t_end, tol, *, local, dense, limits, 
 
     def exact(c):
         duration, logs = _ratios(c, gains, dense, limits, length)
-        return jnp.log(duration) + jnp.max(logs)
+        return jnp.log(duration) + jnp.max(logs), logs
 
-    def step(state, n):
-        c, opt_state = state
-        temperature = jnp.maximum(t_end, t_start * (t_end / t_start) ** (n / anneal))
-        updates, opt_state = opt.update(grad(c, gains, local, limits, length, temperature), opt_state, c)
-        c = optax.projections.projection_non_negative(optax.apply_updates(c, updates))
-        return (c / jnp.mean(c), opt_state), None
+    def nearest(logs):
+        if active >= dense.pps:
+            return dense
+        return dense.select(_top_points(logs.reshape(dense.spans, dense.pps), active))
 
     def run_chunk(state):
-        c, opt_state, n, best, best_value, _ = state
+        c, opt_state, n, best, history, logs, _ = state  # history: best values of the last `patience` checks
+        points = nearest(logs)
+
+        def step(state, n):
+            c, opt_state = state
+            temperature = jnp.maximum(t_end, t_start * (t_end / t_start) ** (n / anneal))
+            updates, opt_state = opt.update(grad(c, gains, points, limits, length, temperature), opt_state, c)
+            c = optax.projections.projection_non_negative(optax.apply_updates(c, updates))
+            return (c / jnp.mean(c), opt_state), None
+
         (c, opt_state), _ = jax.lax.scan(step, (c, opt_state), n + jnp.arange(chunk))
-        value = exact(c)
-        better = value < best_value
-        done = (n + chunk >= anneal) & (best_value - value < tol * chunk / 100)
-        best = jnp.where(better, c, best)
-        return c, opt_state, n + chunk, best, jnp.minimum(value, best_value), done
+        value, logs = exact(c)
+        best_value = history[-1]
+        best = jnp.where(value < best_value, c, best)
+        history = jnp.append(history[1:], jnp.minimum(value, best_value))
+        window = chunk * patience  # steps over which the best must improve by tol per 100 steps
+        done = (n + chunk >= anneal + window) & (history[0] - history[-1] < tol * window / 100)
+        return c, opt_state, n + chunk, best, history, logs, done
 
     def going(state):
-        return (~state[5]) & (state[2] < max_steps)
+        return (~state[-1]) & (state[2] < max_steps)
 
-    start = (c0, opt.init(c0), jnp.asarray(0, jnp.int32), c0, exact(c0), jnp.asarray(False))
-    _, _, n, c, _, done = jax.lax.while_loop(going, run_chunk, start)
-    duration, logs = _ratios(c, gains, dense, limits, length)  # exact scaling on 10 points per span
+    v0, logs0 = exact(c0)
+    start = (c0, opt.init(c0), jnp.asarray(0, jnp.int32), c0, jnp.full(patience + 1, v0), logs0, jnp.asarray(False))
+    _, _, n, c, _, _, done = jax.lax.while_loop(going, run_chunk, start)
+    duration, logs = _ratios(c, gains, dense, limits, length)  # exact scaling on the dense grid
     k = jnp.exp(jnp.max(logs))
     return c / k, duration * k, jnp.max(logs), n, done
 
 
-@partial(jax.jit, static_argnames=("local", "dense", "max_steps", "anneal", "chunk", "batch_size", "mesh"))
-def _solve_batch(tables, scalars, limits, *, local, dense, max_steps, anneal, chunk, batch_size, mesh):
+_STATIC = ("active", "patience", "dense", "max_steps", "anneal", "chunk", "batch_size", "mesh")
+
+
+@partial(jax.jit, static_argnames=_STATIC)
+def _solve_batch(tables, scalars, limits, *, active, patience, dense, max_steps, anneal, chunk, batch_size, mesh):
     """The batch in one compiled loop, ``batch_size`` formations vmapped at a time (``lax.map``), so each group
     stops at its own convergence rather than at the slowest formation's. With a ``mesh`` (several devices) each
     device maps over its own slice of the batch (``shard_map``)."""
 
     def mapped(tables, scalars, limits):
-        run = partial(_solve_one, local=local, dense=dense, limits=limits, max_steps=max_steps, anneal=anneal)
-        return jax.lax.map(lambda tab: run(tab, *scalars, chunk=chunk), tables, batch_size=batch_size)
+        fixed = dict(active=active, patience=patience, dense=dense, max_steps=max_steps, anneal=anneal, chunk=chunk)
+        run = partial(_solve_one, limits=limits, **fixed)
+        return jax.lax.map(lambda tab: run(tab, *scalars), tables, batch_size=batch_size)
 
     if mesh is None:
         return mapped(tables, scalars, limits)
     batch, whole = jax.sharding.PartitionSpec("batch"), jax.sharding.PartitionSpec()
-    sharded = _shard_map(mapped, mesh=mesh, in_specs=(batch, whole, whole), out_specs=batch)
+    sharded = shard_map(mapped, mesh=mesh, in_specs=(batch, whole, whole), out_specs=batch)
     return sharded(tables, scalars, limits)
-
-
-def _shard_map(fn, **kwargs):
-    """``shard_map`` without the replication checks (the loops' carries start replicated and become per-device)."""
-    if hasattr(jax, "shard_map"):
-        return jax.shard_map(fn, check_vma=False, **kwargs)
-    from jax.experimental.shard_map import shard_map  # jax < 0.6
-
-    return shard_map(fn, check_rep=False, **kwargs)
-
-
-def _spread(tables):
-    """(tables, mesh, B): the batch padded to a multiple of the devices and placed across them (one device or a
-    batch of one: unchanged, mesh None)."""
-    count = jax.tree.leaves(tables)[0].shape[0]
-    devices = jax.devices()
-    n = min(len(devices), count)
-    if n < 2:
-        return tables, None, count
-    mesh = jax.sharding.Mesh(np.array(devices[:n]), ("batch",))
-    pad = -count % n
-    if pad:
-        tables = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, 0)]), tables)
-    sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
-    return jax.device_put(tables, sharding), mesh, count
 
 
 def _check_options(opts):
     """Clear errors for option values that would hang or break the loop (chunk 0 never advances)."""
-    for key, low in (("max_steps", 0), ("anneal", 1), ("chunk", 1), ("batch_size", 1)):
+    integers = {"max_steps": 0, "anneal": 1, "chunk": 1, "batch_size": 1, "active_points": 1, "patience": 1}
+    for key, low in integers.items():
         value = opts[key]
         if not isinstance(value, int | np.integer) or value < low:
             raise ValueError(f"options[{key!r}]={value!r} must be an integer >= {low}")
@@ -225,21 +233,26 @@ def solve(tables, spans, length, limits, options, points_per_span):
 
     ``options``: ``max_steps`` (Adam steps at most), ``anneal`` (steps over which the temperature falls from
     ``t_start`` to ``t_end`` and the learning rate ``lr`` follows its cosine), ``chunk`` (steps between checks
-    of the exact minimum time), ``tol`` (relative improvement per 100 steps below which the solve stops),
-    ``batch_size`` (formations vmapped at a time). Defaults are set below, per jerk / no jerk limit.
+    of the exact minimum time on the dense grid), ``active_points`` (of each span's dense points, how many the
+    gradient sees between checks: those nearest their limits at the last check), ``patience`` (the solve stops
+    once the best minimum time has improved by less than ``tol`` relative per 100 steps over the last
+    ``patience`` checks), ``batch_size`` (formations vmapped at a time). Defaults are set below, per jerk / no
+    jerk limit.
     """
     # without a jerk limit the phase-plane start is within 0.4-6% of the optimum (the spline rounds the profile's
-    # corners): a short, gentle polish, checked every 10 steps (measured on 2 tracks x 3 cases x 120/200 spans:
-    # within 0.16% of CasADi in 50-510 steps; 300+ steps before); a jerk limit (absent from the phase plane)
-    # needs a long anneal from a smoother objective
-    # CPU: one formation at a time in the compiled loop (vmapping 4-16 measured within noise; one formation's
-    # grid stays in cache); accelerators want wide vmaps
-    batch_size = 1 if jax.default_backend() == "cpu" else 256
+    # corners): a short, gentle polish. The gradient sees each span's 4 of 10 points nearest their limits,
+    # re-chosen every 5 steps, which costs 0.4x a step on all 10 and, measured on 2 tracks x 3 cases x 120/200
+    # spans, stays within 0.16% of CasADi (all 10 points: 0.16%; 3 points or checks every 10 steps: 0.3%).
+    # A jerk limit (absent from the phase plane) needs a long anneal from a smoother objective on every point.
+    # CPU: 4 formations vmapped at a time amortise the per-kernel overhead of these small arrays (measured
+    # 25% faster than 1); accelerators want wide vmaps
+    batch_size = 4 if jax.default_backend() == "cpu" else 256
     defaults = dict(
-        max_steps=4000, anneal=30, chunk=10, lr=0.002, t_start=0.008, t_end=T_END, tol=1e-4, batch_size=batch_size
+        max_steps=4000, anneal=30, chunk=5, lr=0.002, t_start=0.008, t_end=T_END, tol=1e-4, batch_size=batch_size
     )
+    defaults.update(active_points=4, patience=4)
     if limits.max_jerk is not None:
-        defaults.update(anneal=3000, chunk=100, lr=0.01, t_start=0.05)
+        defaults.update(anneal=3000, chunk=100, lr=0.01, t_start=0.05, active_points=10, patience=1)
     unknown = sorted(set(options) - set(defaults))
     if unknown:
         raise ValueError(f"options={unknown} are not optax options; choose from {sorted(defaults)}")
@@ -247,13 +260,14 @@ def solve(tables, spans, length, limits, options, points_per_span):
     _check_options(opts)
     max_steps, anneal = int(opts["max_steps"]), int(opts["anneal"])
     lr, t_start, t_end, tol = (float(opts[k]) for k in ("lr", "t_start", "t_end", "tol"))
-    local, dense = _spline.local_basis(spans, points_per_span), _spline.local_basis(spans, 10)
-    tables, mesh, count = _spread(tables)
+    dense = _spline.local_basis(spans, max(10, points_per_span))
+    tables, mesh, count = spread(tables)
     out = _solve_batch(
         tables,
         tuple(jnp.asarray(x) for x in (length, lr, t_start, t_end, tol)),
         TracedLimits.of(limits),
-        local=local,
+        active=int(opts["active_points"]),
+        patience=int(opts["patience"]),
         dense=dense,
         max_steps=max_steps,
         anneal=anneal,

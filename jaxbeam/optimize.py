@@ -177,12 +177,14 @@ def time_optimal(
         backend: ``"casadi"`` (IPOPT) or ``"optax"`` (exact time-scaling penalty + Adam, batched with ``lax.map``).
         intervals: spline spans (the optimisation grid). points_per_span: limit check points per span in the
             solve (default 1 for CasADi, which then adds points where a 10-per-span re-check finds a limit
-            exceeded, and 10 for optax, whose span-local evaluation makes that cheap); the final time-scaling
-            re-checks on 10 points per span.
+            exceeded; for optax the dense grid, at least 10, checked every few steps and exactly time-scaled on
+            at the end, of which the gradient sees each span's ``active_points`` nearest their limits); the
+            final time-scaling re-checks on 10 points per span.
         table_points: stations of the path table g(s). beta_f0: initial junction angles (default 0).
         options: backend options (casadi: ``ipopt`` dict, ``max_iter``, ``refine`` rounds, ``refine_tol``;
-            optax: ``max_steps``, ``anneal``, ``chunk``, ``lr``, ``t_start``, ``t_end``, ``tol``, ``batch_size``,
-            see ``_optax_backend.solve``; unknown keys are an error).
+            optax: ``max_steps``, ``anneal``, ``chunk``, ``lr``, ``t_start``, ``t_end``, ``tol``,
+            ``active_points``, ``patience``, ``batch_size``, see ``_optax_backend.solve``; unknown keys are an
+            error).
         progress: optional callable(str) for stage messages.
 
     Returns:

@@ -180,7 +180,8 @@ def test_unknown_backend_options_are_rejected(formation, track):
     for backend, typo in (("optax", "max_step"), ("casadi", "maxiter")):
         with pytest.raises(ValueError, match=f"{typo}.*choose from"):
             opt.time_optimal(formation, track, LIMITS, backend=backend, intervals=30, options={typo: 3})
-    for bad, needle in (({"chunk": 0}, "chunk"), ({"lr": float("nan")}, "lr"), ({"t_end": 1.0}, "t_end")):
+    bad_values = ({"chunk": 0}, "chunk"), ({"lr": float("nan")}, "lr"), ({"t_end": 1.0}, "t_end")
+    for bad, needle in (*bad_values, ({"active_points": 0}, "active_points"), ({"patience": 1.5}, "patience")):
         with pytest.raises(ValueError, match=needle):
             opt.time_optimal(formation, track, LIMITS, backend="optax", intervals=30, options=bad)
 
@@ -264,3 +265,20 @@ def test_design_loop_lowers_the_time(track):
     )
     with pytest.raises(ValueError, match="field"):
         opt.design(jb.Formation(), track, LIMITS, field="attach", bounds=(0, 1))
+
+
+def test_active_points_evaluate_like_the_full_span_basis():
+    """Between checks the optax gradient sees each span's m points nearest their limits: the restricted basis
+    evaluates the spline exactly there, and the masked argmaxes pick each span's m largest values."""
+    from jaxbeam import _spline
+    from jaxbeam._optax_backend import _top_points
+
+    dense = _spline.local_basis(12, 10)
+    rng = np.random.default_rng(3)
+    c = jnp.asarray(rng.uniform(0.2, 1.0, dense.w.size))
+    values = jnp.asarray(rng.normal(size=(12, 10)))
+    index = _top_points(values, 4)
+    np.testing.assert_array_equal(np.sort(index, 1), np.sort(np.argsort(-np.asarray(values), 1)[:, :4], 1))
+    flat = (np.arange(12)[:, None] * 10 + np.asarray(index)).reshape(-1)
+    for full, picked in zip(dense.evaluate(c), dense.select(index).evaluate(c), strict=True):
+        np.testing.assert_allclose(picked, np.asarray(full)[flat], rtol=1e-12, atol=1e-14)
