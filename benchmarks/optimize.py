@@ -2,9 +2,11 @@
 CasADi at 500 intervals; batched optax over 256 formations vs 256 sequential toppra solves.
 
 Solver set-up (CasADi's symbolic NLP build, XLA compilation) is reported apart from solve time.
-Run: ``python benchmarks/optimize.py [--batch 256] [--cpu-devices N]``. Prints JSON. ``--cpu-devices N`` (default:
-every core) splits the CPU into N XLA devices (``--xla_force_host_platform_device_count``), over which the batched
-optax solve spreads its formations, as it would over several GPUs; ``--cpu-devices 1`` measures one device.
+Run: ``python benchmarks/optimize.py [--batch 256] [--cpu-devices N] [--repeats 5]``. Prints JSON. The batched
+comparison alternates the two ``--repeats`` times and reports medians (these machines' load drifts).
+``--cpu-devices N`` (default: every core) splits the CPU into N XLA devices
+(``--xla_force_host_platform_device_count``), over which the batched optax solve spreads its formations, as it
+would over several GPUs; ``--cpu-devices 1`` measures one device.
 toppra runs sequentially on one core either way; single-formation solves use one device.
 """
 
@@ -50,6 +52,7 @@ def main(argv=None):
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--intervals", type=int, default=200)
     parser.add_argument("--cpu-devices", type=int, default=os.cpu_count() or 1, help="XLA CPU devices (batch)")
+    parser.add_argument("--repeats", type=int, default=5, help="alternating batch timings (medians reported)")
     args = parser.parse_args(argv)
     track = jb.corner_track()
     f = jb.Formation()
@@ -80,20 +83,24 @@ def main(argv=None):
     batch_tables = path_table(fs, track)
     tables = [jax.tree.map(lambda x, i=i: x[i], batch_tables) for i in range(args.batch)]
     t0 = time.perf_counter()
-    top = [toppra_solve(t, limits) for t in tables]
-    out_top = time.perf_counter() - t0
-    t0 = time.perf_counter()
     opt.time_optimal(jb.stack([jb.Formation()] * args.batch), track, limits, backend="optax", intervals=args.intervals)
     first = time.perf_counter() - t0
-    res = opt.time_optimal(fs, track, limits, backend="optax", intervals=args.intervals)
+    runs = []  # alternate the two, so that the machine's drifting load falls on both alike
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        top = [toppra_solve(t, limits) for t in tables]
+        toppra_s = time.perf_counter() - t0
+        res = opt.time_optimal(fs, track, limits, backend="optax", intervals=args.intervals)
+        runs.append({"toppra_sequential_s": toppra_s, "optax_solve_s": res.solve_time_s})
+    med = {k: float(np.median([r[k] for r in runs])) for k in runs[0]}
     out["batched"] = {
         "batch": args.batch,
         "devices": jax.device_count(),
         "optax_steps_mean": float(np.mean(res.iterations)),
         "optax_first_call_s": first,
-        "optax_solve_s": res.solve_time_s,
-        "toppra_sequential_s": out_top,
-        "toppra_solve_only_s": float(sum(t[1] for t in top)),
+        **med,
+        "optax_over_toppra_time": med["optax_solve_s"] / med["toppra_sequential_s"],
+        "runs": runs,
         "max_optax_over_toppra": float(np.max(np.asarray(res.duration) / np.array([t[0] for t in top]) - 1)),
     }
     emit(out)
