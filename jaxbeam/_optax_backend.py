@@ -242,7 +242,7 @@ def solve(tables, spans, length, limits, options, points_per_span):
     # without a jerk limit the phase-plane start is within 0.4-6% of the optimum (the spline rounds the profile's
     # corners): a short, gentle polish. The gradient sees each span's 4 of 10 points nearest their limits,
     # re-chosen every 5 steps, which costs 0.4x a step on all 10 and, measured on 2 tracks x 3 cases x 120/200
-    # spans, stays within 0.16% of CasADi (all 10 points: 0.16%; 3 points or checks every 10 steps: 0.3%).
+    # spans, stays within 0.16% of CasADi (all 10 points: 0.16%; 3 points: 0.22%; checks every 10 steps: 0.31%).
     # A jerk limit (absent from the phase plane) needs a long anneal from a smoother objective on every point.
     # CPU: 4 formations vmapped at a time amortise the per-kernel overhead of these small arrays (measured
     # 25% faster than 1); accelerators want wide vmaps
@@ -250,9 +250,10 @@ def solve(tables, spans, length, limits, options, points_per_span):
     defaults = dict(
         max_steps=4000, anneal=30, chunk=5, lr=0.002, t_start=0.008, t_end=T_END, tol=1e-4, batch_size=batch_size
     )
+    dense = _spline.local_basis(spans, max(10, points_per_span))
     defaults.update(active_points=4, patience=4)
     if limits.max_jerk is not None:
-        defaults.update(anneal=3000, chunk=100, lr=0.01, t_start=0.05, active_points=10, patience=1)
+        defaults.update(anneal=3000, chunk=100, lr=0.01, t_start=0.05, active_points=dense.pps, patience=1)
     unknown = sorted(set(options) - set(defaults))
     if unknown:
         raise ValueError(f"options={unknown} are not optax options; choose from {sorted(defaults)}")
@@ -260,7 +261,6 @@ def solve(tables, spans, length, limits, options, points_per_span):
     _check_options(opts)
     max_steps, anneal = int(opts["max_steps"]), int(opts["anneal"])
     lr, t_start, t_end, tol = (float(opts[k]) for k in ("lr", "t_start", "t_end", "tol"))
-    dense = _spline.local_basis(spans, max(10, points_per_span))
     tables, mesh, count = spread(tables)
     out = _solve_batch(
         tables,
