@@ -164,6 +164,8 @@ class LocalPoints(NamedTuple):
 
 
 def _evaluate(c, L0, L1, L2, Lint, W):
+    """(S, v, v', v'') (spans·q,) from the free coefficients c (M,): span j's window of 4 coefficients times its
+    basis columns L0, L1, L2, Lint (spans, 4, q), plus S's running integral over whole spans (W (spans, 4))."""
     import jax.numpy as jnp
 
     spans = W.shape[0]
