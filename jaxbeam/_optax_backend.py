@@ -123,9 +123,15 @@ def best_start(table, gains, limits, dense, length):
     return cands[jnp.argmin(values)]
 
 
+def dense_basis(spans, points_per_span):
+    """The grid on which the solve checks the exact objective and time-scales at the end: ``points_per_span``
+    points per span, at least 10 (:func:`jaxbeam.optimize.duration_gradient` differentiates on it too)."""
+    return _spline.local_basis(spans, max(10, int(points_per_span)))
+
+
 def _top_points(x, m):
-    """Indices (spans, m) of each row's m largest entries of ``x`` (spans, pps): m masked argmaxes, an order
-    of magnitude faster than ``lax.top_k`` on XLA CPU for these short rows."""
+    """Indices (spans, m) of each row's m largest entries of ``x`` (spans, pps): m masked argmaxes, about 6×
+    faster than ``lax.top_k`` on XLA CPU for these short rows (18 against 112 µs at 200 × 10)."""
     picks = []
     for _ in range(m):
         i = jnp.argmax(x, 1)
@@ -245,12 +251,12 @@ def solve(tables, spans, length, limits, options, points_per_span):
     # spans, stays within 0.16% of CasADi (all 10 points: 0.16%; 3 points: 0.22%; checks every 10 steps: 0.31%).
     # A jerk limit (absent from the phase plane) needs a long anneal from a smoother objective on every point.
     # CPU: 4 formations vmapped at a time amortise the per-kernel overhead of these small arrays (measured
-    # 25% faster than 1); accelerators want wide vmaps
+    # 6-25% faster than 1 across noisy runs); accelerators want wide vmaps
     batch_size = 4 if jax.default_backend() == "cpu" else 256
     defaults = dict(
         max_steps=4000, anneal=30, chunk=5, lr=0.002, t_start=0.008, t_end=T_END, tol=1e-4, batch_size=batch_size
     )
-    dense = _spline.local_basis(spans, max(10, points_per_span))
+    dense = dense_basis(spans, points_per_span)
     defaults.update(active_points=4, patience=4)
     if limits.max_jerk is not None:
         defaults.update(anneal=3000, chunk=100, lr=0.01, t_start=0.05, active_points=dense.pps, patience=1)

@@ -299,11 +299,11 @@ def duration_gradient(result: OptimizeResult) -> Formation:
         return path_table(f, ctx["track"], points=ctx["table_points"], beta_f0=ctx["beta_f0"])
 
     if result.backend == "optax":  # unconstrained min of T·k_τ: dT*/dθ = T*·∂ log k_τ/∂θ at the optimum
-        from jaxbeam._optax_backend import T_END, Gains, log_scaled_duration
+        from jaxbeam._optax_backend import T_END, Gains, dense_basis, log_scaled_duration
 
         length = float(ctx["track"].length)
         t_end = float(ctx.get("options", {}).get("t_end", T_END))
-        local = _spline.local_basis(basis.spans, ctx["points_per_span"])
+        local = dense_basis(basis.spans, ctx["points_per_span"])  # the grid the solve's objective was checked on
         jerk = limits.max_jerk is not None
 
         def objective(f):
