@@ -14,14 +14,6 @@ import numpy as np
 
 from jaxbeam import _spline
 
-
-def _greville(spans):
-    t = _spline._knots(spans)
-    k = _spline.DEGREE
-    g = np.array([t[i + 1 : i + k + 1].mean() for i in range(t.size - k - 1)])
-    return g[k:-k]
-
-
 SHIFT = 1.0  # spans by which the phase-plane profile is delayed at each end (measured best of 0, 1, 1.5, 2, 3)
 
 
@@ -87,6 +79,6 @@ def phase_plane_guess(table, limits, spans):
     # the spline's first and last three coefficients are pinned at 0 (C2 rest), so it leaves rest about
     # SHIFT spans later than the phase-plane profile: sample that profile on the remaining time
     shift = SHIFT / spans
-    tau = np.clip((_greville(spans) - shift) / (1 - 2 * shift), 0.0, 1.0)
+    tau = np.clip((_spline.greville(spans) - shift) / (1 - 2 * shift), 0.0, 1.0)
     c = jnp.interp(jnp.asarray(tau) * t[-1], t, speed)
     return c / jnp.mean(c)

@@ -53,9 +53,18 @@ class SplineBasis:
         return self.B0.shape[1]
 
 
-def _knots(spans):
+def knots(spans: int, degree: int = DEGREE) -> np.ndarray:
+    """The clamped uniform knot vector on [0, 1] with ``spans`` spans (``degree`` repeats at each end)."""
     inner = np.linspace(0.0, 1.0, spans + 1)
-    return np.concatenate([[0.0] * DEGREE, inner, [1.0] * DEGREE])
+    return np.concatenate([[0.0] * degree, inner, [1.0] * degree])
+
+
+def greville(spans: int, degree: int = DEGREE) -> np.ndarray:
+    """Greville abscissae of the free (interior) functions: where each coefficient acts most (a good place to
+    sample a target when choosing coefficients)."""
+    t = knots(spans, degree)
+    g = np.array([t[i + 1 : i + degree + 1].mean() for i in range(t.size - degree - 1)])
+    return g[degree:-degree]
 
 
 @functools.lru_cache(maxsize=32)
@@ -68,7 +77,7 @@ def basis(spans: int, points_per_span: int = 2) -> SplineBasis:
 
 def _full_matrices(spans: int, tau: np.ndarray):
     """(S, B0, B1, B2) at ``tau`` for all spans + 3 coefficients (boundary ones included), and the integrals."""
-    t, k = _knots(spans), DEGREE
+    t, k = knots(spans), DEGREE
     n = t.size - k - 1
 
     def design(knots, degree):
@@ -213,14 +222,14 @@ def to_profile(spans: int, coeffs: np.ndarray, duration) -> Profile:
     batch = coeffs.reshape(-1, coeffs.shape[-1])
     durations = np.broadcast_to(np.asarray(duration, float), batch.shape[:1])
     pad = np.zeros((batch.shape[0], DEGREE))
-    position = BSpline(_knots(spans), np.concatenate([pad, batch, pad], 1).T, DEGREE).antiderivative()
+    position = BSpline(knots(spans), np.concatenate([pad, batch, pad], 1).T, DEGREE).antiderivative()
     edges = np.linspace(0, 1, spans + 1)
     u = np.linspace(0, 1, DEGREE + 2)
     inverse = np.linalg.inv(np.vander(u, DEGREE + 2, increasing=True))
     values = position((edges[:-1, None] + u[None, :] / spans).reshape(-1)).reshape(spans, u.size, -1)
     coef = np.zeros((batch.shape[0], spans, 7))
     coef[..., : DEGREE + 2] = np.einsum("ij,sjb->bsi", inverse, values) * durations[:, None, None]
-    knots = edges[None, :] * durations[:, None]
+    times = edges[None, :] * durations[:, None]
     if coeffs.ndim == 1:
-        return Profile(jnp.asarray(knots[0]), jnp.asarray(coef[0]))
-    return Profile(jnp.asarray(knots), jnp.asarray(coef))
+        return Profile(jnp.asarray(times[0]), jnp.asarray(coef[0]))
+    return Profile(jnp.asarray(times), jnp.asarray(coef))

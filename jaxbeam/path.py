@@ -41,9 +41,8 @@ class PathTable:
 
     def at(self, s):
         """Linear interpolation of (g, g', g'') at path positions ``s`` (P,): each (P, n, 2)."""
-        k, u = cell(s, self.s[1] - self.s[0], self.s.shape[0])
-        u = u[:, None, None]
-        return tuple(v[k] * (1 - u) + v[k + 1] * u for v in (self.g, self.dg, self.ddg))
+        ds = self.s[1] - self.s[0]
+        return tuple(interpolate(linear_cells(v), ds, s) for v in (self.g, self.dg, self.ddg))
 
 
 def cell(s, ds, n):
@@ -52,6 +51,27 @@ def cell(s, ds, n):
     x = jnp.clip(s / ds, 0.0, n - 1.0)
     k = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, n - 2)
     return k, x - k
+
+
+def linear_cells(values):
+    """Per-cell (value, slope) of stations ``values`` (K, ...): an array (K - 1, 2, ...) for :func:`interpolate`
+    (one gather of a contiguous pair per point)."""
+    return jnp.stack([values[:-1], values[1:] - values[:-1]], 1)
+
+
+def interpolate(cells, ds, s):
+    """THE path-table interpolation: linear in s between uniform stations ``ds`` apart, clamped to the table.
+
+    Args:
+        cells: (K - 1, 2, ...) from :func:`linear_cells`. ds: station step, m. s: path positions (P,), m.
+
+    Returns:
+        Values at ``s``, (P, ...). (The CasADi backend's ``linear`` interpolant is the same function on symbols.)
+    """
+    k, u = cell(s, ds, cells.shape[0] + 1)
+    picked = cells[k]  # (P, 2, ...)
+    u = u.reshape(u.shape + (1,) * (picked.ndim - 2))
+    return picked[:, 0] + picked[:, 1] * u
 
 
 def unit_speed_profile(length) -> Profile:
