@@ -1,34 +1,40 @@
-"""Figures of the paper (Figs 3–8) and sweep heatmaps with matplotlib; every file written atomically."""
+"""Figures of the paper (Figs 3–8) and sweep heatmaps with matplotlib; every file written atomically.
+
+Every figure is a bare `matplotlib.figure.Figure` (no pyplot state): saving picks the renderer from the file's
+suffix, so it works headless and under any backend, and importing this module never switches the user's backend.
+"""
 
 from __future__ import annotations
 
 import shutil
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib import animation
+from matplotlib.figure import Figure
+from matplotlib.patches import Polygon
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib import animation  # noqa: E402
-from matplotlib.patches import Polygon  # noqa: E402
-
-from jaxbeam._io import atomic_path  # noqa: E402
+from jaxbeam._io import atomic_path
 
 __all__ = ["animate", "heatmap", "optimisation_figures", "paper_figures"]
 
 BODY_LENGTH, BODY_WIDTH = 0.33, 0.279  # AmigoBot footprint, m
 
 
+def _axes(figsize, dpi=None):
+    """A pyplot-free figure with one axes (the pyplot defaults: rcParams dpi unless given)."""
+    fig = Figure(figsize=figsize, dpi=dpi)
+    return fig, fig.subplots()
+
+
 def _save(fig, path):
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=100, format=Path(path).suffix[1:])
-    plt.close(fig)
     return Path(path)
 
 
 def _line_figure(t, series, ylabel, title, path):
-    fig, ax = plt.subplots(figsize=(6, 3.2))
+    fig, ax = _axes(figsize=(6, 3.2))
     for label, y in series:
         ax.plot(t, y, label=label)
     ax.set_xlabel("t [s]")
@@ -50,7 +56,7 @@ def paper_figures(traj, out_dir, track=None):
     out = Path(out_dir)
     t, pose = np.asarray(traj.t), np.asarray(traj.pose)
     paths = []
-    fig, ax = plt.subplots(figsize=(5, 4.5))
+    fig, ax = _axes(figsize=(5, 4.5))
     if track is not None:
         xy = np.asarray(track.position(np.linspace(0, float(track.length), 600)))
         ax.plot(xy[:, 0], xy[:, 1], color="0.8", lw=4, label="track")
@@ -127,7 +133,7 @@ def animate(formation, emulation, out_path, *, frames: int = 120, fps: int = 15,
     idx = np.unique(np.linspace(0, pose.shape[0] - 1, max(2, frames)).astype(int))
     attach = np.asarray(formation.attach)
     pad = float(np.max(np.abs(attach))) + BODY_LENGTH
-    fig, ax = plt.subplots(figsize=(5, 4.5), dpi=70)
+    fig, ax = _axes(figsize=(5, 4.5), dpi=70)
     ax.set_xlim(pose[:, 0].min() - pad, pose[:, 0].max() + pad)
     ax.set_ylim(pose[:, 1].min() - pad, pose[:, 1].max() + pad)
     ax.set_aspect("equal")
@@ -169,13 +175,12 @@ def animate(formation, emulation, out_path, *, frames: int = 120, fps: int = 15,
         with atomic_path(mp4_path) as tmp:
             anim.save(tmp, writer=animation.FFMpegWriter(fps=fps))
         written.append(mp4_path)
-    plt.close(fig)
     return written
 
 
 def heatmap(x, y, z, out_path, *, xlabel, ylabel, title, limit=None):
     """A heatmap of ``z`` (len(y), len(x)) over the grid ``x`` × ``y``; ``limit`` draws its contour."""
-    fig, ax = plt.subplots(figsize=(5.5, 4.2))
+    fig, ax = _axes(figsize=(5.5, 4.2))
     z = np.asarray(z)
     mesh = ax.pcolormesh(x, y, z, shading="nearest", cmap="viridis")
     fig.colorbar(mesh, ax=ax, label=title)
@@ -199,7 +204,7 @@ def optimisation_figures(traj, limits, out_dir):
     ]
     rates = np.asarray(traj.wheel_rates)
     for i in range(rates.shape[1]):
-        fig, ax = plt.subplots(figsize=(6, 3.2))
+        fig, ax = _axes(figsize=(6, 3.2))
         ax.plot(t, rates[:, i, 0], label="wheel B")
         ax.plot(t, rates[:, i, 1], label="wheel C")
         for sign in (-1, 1):
