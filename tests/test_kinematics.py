@@ -183,3 +183,8 @@ def test_float32_smoke_path():
     assert tw.dtype == jnp.float32
     np.testing.assert_allclose(tw, twist, atol=1e-5)
     assert res < 1e-5
+
+
+def test_integer_inputs_are_promoted():
+    w, _ = jb.inverse_kinematics(jb.Formation(beam_length=2), [0, 0, 0], [0, 0], [1, 0, 0])
+    np.testing.assert_allclose(w, 20.0)
