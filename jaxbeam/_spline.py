@@ -12,6 +12,8 @@ import dataclasses
 import functools
 from typing import NamedTuple
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 from scipy.interpolate import BSpline
 
@@ -42,9 +44,6 @@ class SplineBasis:
     def device(self) -> dict:
         """The matrices as JAX arrays, converted once (a 10-per-span basis at 500 spans holds ~80 MB, and the
         re-checks reuse it several times per solve)."""
-        import jax
-        import jax.numpy as jnp
-
         with jax.ensure_compile_time_eval():  # concrete even when first used inside a trace
             return {name: jnp.asarray(getattr(self, name)) for name in ("S", "B0", "B1", "B2", "w")}
 
@@ -75,9 +74,9 @@ def basis(spans: int, points_per_span: int = 2) -> SplineBasis:
     return basis_at(spans, np.concatenate([np.linspace(0, 1, spans * points_per_span, endpoint=False), [1.0]]))
 
 
-def _full_matrices(spans: int, tau: np.ndarray):
-    """(S, B0, B1, B2) at ``tau`` for all spans + 3 coefficients (boundary ones included), and the integrals."""
-    t, k = knots(spans), DEGREE
+def _full_matrices(spans: int, tau: np.ndarray, degree: int = DEGREE):
+    """(S, B0, B1, B2) at ``tau`` for all spans + degree coefficients (boundary ones included), and the integrals."""
+    t, k = knots(spans, degree), degree
     n = t.size - k - 1
 
     def design(knots, degree):
@@ -100,6 +99,21 @@ def _full_matrices(spans: int, tau: np.ndarray):
         design(t[2:-2], k - 2) @ d2,
     )
     return mats, w
+
+
+@functools.lru_cache(maxsize=16)
+def piece_matrix(spans: int, degree: int) -> np.ndarray:
+    """(spans, degree + 1, spans + degree): maps all B-spline coefficients (uniform clamped knots on [0, 1]) to the
+    power-basis coefficients of each span's polynomial in its local u ∈ [0, 1] (for :mod:`jaxbeam._piecewise`)."""
+    if spans < 1 or degree < 1:
+        raise ValueError(f"spans={spans!r} and degree={degree!r} must be positive integers")
+    u = np.linspace(0.0, 1.0, degree + 1)
+    edges = np.linspace(0.0, 1.0, spans + 1)
+    tau = np.minimum((edges[:-1, None] + u[None, :] / spans).reshape(-1), 1.0)
+    values = BSpline.design_matrix(tau, knots(spans, degree), degree).toarray()
+    values = values.reshape(spans, degree + 1, -1)
+    inverse = np.linalg.inv(np.vander(u, degree + 1, increasing=True))
+    return np.einsum("ij,sjm->sim", inverse, values)
 
 
 def basis_at(spans: int, tau: np.ndarray) -> SplineBasis:
@@ -143,8 +157,6 @@ class LocalBasis:
     def select(self, index):
         """:class:`LocalPoints`: the same basis at ``index`` (spans, m) of each span's pps points (JAX). One
         gather of contiguous 16-vectors (the 4 functions' value, 2 derivatives and integral at a point)."""
-        import jax.numpy as jnp
-
         spans, m = index.shape
         rows = jnp.asarray(self.packed)[(jnp.arange(spans)[:, None] * self.pps + index).reshape(-1)]
         L0, L1, L2, Lint = jnp.moveaxis(rows.reshape(spans, m, 4, DEGREE + 1), (1, 2), (3, 0))
@@ -175,8 +187,6 @@ class LocalPoints(NamedTuple):
 def _evaluate(c, L0, L1, L2, Lint, W):
     """(S, v, v', v'') (spans·q,) from the free coefficients c (M,): span j's window of 4 coefficients times its
     basis columns L0, L1, L2, Lint (spans, 4, q), plus S's running integral over whole spans (W (spans, 4))."""
-    import jax.numpy as jnp
-
     spans = W.shape[0]
     zeros = jnp.zeros(DEGREE, c.dtype)
     full = jnp.concatenate([zeros, c, zeros])
@@ -216,8 +226,6 @@ def to_profile(spans: int, coeffs: np.ndarray, duration) -> Profile:
 
     ``coeffs`` (M,) with a scalar ``duration``, or a batch (B, M) with durations (B,) (a batched profile).
     """
-    import jax.numpy as jnp
-
     coeffs = np.asarray(coeffs, float)
     batch = coeffs.reshape(-1, coeffs.shape[-1])
     durations = np.broadcast_to(np.asarray(duration, float), batch.shape[:1])

@@ -7,8 +7,9 @@ are α̇ = g(s)·ṡ with
 
     α̈ = g'(s)·ṡ² + g(s)·s̈,        α⃛ = g''(s)·ṡ³ + 3·g'(s)·ṡ·s̈ + g(s)·s⃛.
 
-:func:`path_table` obtains β_f(s), g, g', g'' on a uniform s-grid by running :func:`jaxbeam.simulate` with a
-unit-speed "profile" s(t) = t, so g' and g'' are exact total derivatives by nested JVPs (no finite differences).
+:func:`path_table` obtains β_f(s), g, g', g'' on a uniform s-grid by the rollout (:func:`jaxbeam.rollout`) of a
+:class:`~jaxbeam.motion.PathMotion` with a unit-speed "profile" s(t) = t, so g' and g'' are its wheel
+accelerations and jerks: exact total derivatives by nested JVPs (no finite differences).
 """
 
 from __future__ import annotations
@@ -19,11 +20,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbeam import _checks
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.integrators import resolve
+from jaxbeam.motion import PathMotion
 from jaxbeam.profile import Profile
-from jaxbeam.rollout import _simulate
+from jaxbeam.rollout import initial_angles, rollout_steps
 
 __all__ = ["PathTable", "path_table", "toppra_lower_bound", "unit_speed_profile"]
 
@@ -63,15 +64,20 @@ def interpolate(cells, ds, s):
     """THE path-table interpolation: linear in s between uniform stations ``ds`` apart, clamped to the table.
 
     Args:
-        cells: (K - 1, 2, ...) from :func:`linear_cells`. ds: station step, m. s: path positions (P,), m.
+        cells: (K - 1, 2, ...) from :func:`linear_cells`, or a pytree of such arrays on the same stations (the
+            cell of each point is then found once for all of them). ds: station step, m. s: path positions (P,), m.
 
     Returns:
-        Values at ``s``, (P, ...). (The CasADi backend's ``linear`` interpolant is the same function on symbols.)
+        Values at ``s``, (P, ...) (a pytree of them for a pytree of cells). (The CasADi backend's ``linear``
+        interpolant is the same function on symbols.)
     """
-    k, u = cell(s, ds, cells.shape[0] + 1)
-    picked = cells[k]  # (P, 2, ...)
-    u = u.reshape(u.shape + (1,) * (picked.ndim - 2))
-    return picked[:, 0] + picked[:, 1] * u
+    k, u = cell(s, ds, jax.tree.leaves(cells)[0].shape[0] + 1)
+
+    def at(cells):
+        picked = cells[k]  # (P, 2, ...)
+        return picked[:, 0] + picked[:, 1] * u.reshape(u.shape + (1,) * (picked.ndim - 2))
+
+    return jax.tree.map(at, cells)
 
 
 def unit_speed_profile(length) -> Profile:
@@ -95,18 +101,17 @@ def path_table(formation, track, *, points: int = 2001, beta_f0=None) -> PathTab
         raise ValueError(f"points={points!r} must be an integer >= 3")
     length = float(np.asarray(track.s0)[-1] + np.asarray(track.piece_length)[-1])  # concrete even under jit
     batched = jnp.ndim(formation.beam_length) == 1
-    n = formation.n_robots
-    dtype = jnp.result_type(formation.beam_length, float)
-    beta_f0 = jnp.zeros((n,), dtype) if beta_f0 is None else _checks.shapes(beta_f0=(beta_f0, (n,)))[0]
+    beta_f0 = initial_angles(formation, beta_f0)
     build = _tables if batched else _table
-    return build(formation, track, beta_f0, jnp.asarray(length, dtype), int(points) - 1)
+    return build(formation, track, beta_f0, jnp.asarray(length, beta_f0.dtype), int(points) - 1)
 
 
 @partial(jax.jit, static_argnames=("n_steps",))
 def _table(formation, track, beta_f0, length, n_steps):
     """One compiled table builder per (shapes, n_steps), shared by every call (the optimiser's repeats, design
     loops); batches go through :func:`_tables`, the same function vmapped."""
-    traj = _simulate(formation, track, unit_speed_profile(length), beta_f0, length / n_steps, n_steps, resolve("rk4"))
+    motion = PathMotion(track, unit_speed_profile(length))
+    traj = rollout_steps(formation, motion, beta_f0, length / n_steps, n_steps, resolve("rk4"))
     return PathTable(traj.s, traj.wheel_rates, traj.wheel_accel, traj.wheel_jerk, traj.beta_f)
 
 

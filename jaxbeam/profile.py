@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxbeam import _piecewise
 from jaxbeam._checks import positive
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.track import Track
@@ -39,9 +40,19 @@ class Profile:
     coeffs: jax.Array
 
     @property
-    def duration(self):
-        """Total time T in seconds."""
-        return self.knots[..., -1]
+    def duration(self) -> float:
+        """Total time T in seconds, a Python float (the longest, for a batch of profiles).
+
+        Read from the concrete knots without staging any operation, so a profile closed over inside ``jit`` or
+        ``vmap`` still knows its duration. Raises ``ValueError`` for a traced profile (pass ``n_steps`` instead).
+        """
+        try:
+            return float(np.max(np.asarray(self.knots)[..., -1]))
+        except jax.errors.TracerArrayConversionError as err:
+            raise ValueError(
+                "the profile is traced (an argument of jit/vmap), so its duration is unknown at trace time; "
+                "close over a concrete profile or pass n_steps explicitly"
+            ) from err
 
     @property
     def distance(self):
@@ -50,23 +61,16 @@ class Profile:
 
     def derivatives(self, t, order: int = 2):
         """``(s, ṡ, s̈, …)`` up to ``order`` time derivatives at times ``t`` (any shape); m, m/s, m/s², …"""
-        t = jnp.asarray(t)
-        k = jnp.clip(jnp.searchsorted(self.knots, t, side="right") - 1, 0, self.knots.shape[-1] - 2)
-        span = self.knots[k + 1] - self.knots[k]
-        span = jnp.where(span > 0, span, 1.0)
-        inside = (t >= self.knots[0]) & (t <= self.knots[-1])
-        u = jnp.where(t < self.knots[0], 0.0, jnp.where(t > self.knots[-1], 1.0, (t - self.knots[k]) / span))
-        c = self.coeffs[k]  # (..., 7)
-        out = []
-        powers = np.arange(_DEGREE + 1)
-        for d in range(order + 1):
-            value = jnp.zeros_like(u)
-            for j in range(_DEGREE, d - 1, -1):  # Horner on the d-th derivative's coefficients
-                factor = float(np.prod(powers[j - d + 1 : j + 1])) if d else 1.0
-                value = value * u + factor * c[..., j]
-            value = value / span**d
-            out.append(value if d == 0 else jnp.where(inside, value, 0.0))
-        return tuple(out)
+        return _piecewise.evaluate(self.knots, self.coeffs, t, order)
+
+    def retimed(self, duration: float) -> Profile:
+        """The same positions reached proportionally later (or sooner): s_new(t) = s(t·T/``duration``).
+
+        Speeds scale by T/duration, accelerations by its square, jerks by its cube. Exact (the coefficients are
+        in each piece's normalised time, so only the knots change).
+        """
+        duration = positive("duration", duration, "the new duration in seconds")
+        return Profile(self.knots * (duration / self.duration), self.coeffs)
 
     def at(self, t):
         """``(s, speed, acceleration)`` at times ``t``."""

@@ -1,20 +1,29 @@
-"""Rollouts with ``lax.scan``: IK-driven along a track (paper Figs 3–7) and the FK-driven emulator (Fig 8).
+"""THE rollout: one ``lax.scan`` that follows a beam motion by inverse kinematics and, alongside, emulates it.
 
-:func:`simulate` moves M along the track with the profile's speed, the beam along the path (φ = heading,
-the velocity of M tangent to the beam), and integrates the junction angles β_f and wheel angles α whose rates
-the inverse kinematics gives. :func:`emulate` is the paper's emulator: from wheel rates alone it integrates
-pose, β_f and α by the forward kinematics and reports the drift from the commanded path of M.
-Both write for one formation; ``jax.vmap`` them (or use :func:`jaxbeam.sweep`) for batches.
+:func:`rollout` moves the beam along any :class:`~jaxbeam.motion.Motion` and integrates the junction angles
+β_f and wheel angles α whose rates the inverse kinematics gives (paper Figs 3–7); :func:`simulate` is its
+shorthand for a track and a speed profile. :func:`emulate` is the paper's emulator (Fig. 8): from the sampled
+wheel rates alone it integrates pose, β_f and α by the forward kinematics and reports the drift of M.
+
+Every one of them — and :func:`jaxbeam.sweep`'s metrics, the optimiser's path table and fixed-time tracking —
+runs through :func:`_scan`, one loop over samples k = 0 … N:
+
+* a *source* gives sample k (a :class:`Trajectory` row): the IK flow, stepped by the integrator from sample
+  k − 1, or stored samples;
+* the *emulator* (optional) steps the FK state from sample k − 1 to k, driven by the cubic Hermite
+  interpolant of the wheel rates and accelerations of the two samples (O(dt⁴), like RK4 itself), so an
+  emulation streamed beside the rollout equals :func:`emulate` of the stored trajectory;
+* each step's record is stacked, or folded into running reductions (memory independent of N).
+
+Everything is written for one formation; ``jax.vmap`` it (or use :func:`jaxbeam.sweep`) for batches.
 """
 
 from __future__ import annotations
 
-import math
 from functools import partial
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from jaxbeam import _checks
 from jaxbeam._numerics import safe_norm
@@ -22,10 +31,11 @@ from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.formation import Formation
 from jaxbeam.integrators import resolve
 from jaxbeam.kinematics import forward_kinematics, inverse_kinematics
+from jaxbeam.motion import Motion, PathMotion
 from jaxbeam.profile import Profile
 from jaxbeam.track import Track
 
-__all__ = ["Emulation", "State", "Trajectory", "beam_motion", "emulate", "n_steps_for", "simulate"]
+__all__ = ["Emulation", "State", "Trajectory", "emulate", "rollout", "simulate"]
 
 
 @pytree_dataclass
@@ -42,9 +52,9 @@ class Trajectory:
     """An IK-driven rollout sampled at ``t = k·dt``; N samples.
 
     Attributes:
-        t (N,) s; s (N,) m; speed (N,) m/s of M; pose (N, 3); twist (N, 3); beta_f, beta_f_dot (N, n);
-        wheel_angles (N, n, 2) rad; wheel_rates (N, n, 2) rad/s; wheel_accel (N, n, 2) rad/s²;
-        wheel_jerk (N, n, 2) rad/s³ (exact total time derivatives along the motion, by nested JVPs).
+        t (N,) s; s (N,) m, the distance along the motion's path; speed (N,) m/s of M; pose (N, 3); twist (N, 3);
+        beta_f, beta_f_dot (N, n); wheel_angles (N, n, 2) rad; wheel_rates (N, n, 2) rad/s; wheel_accel (N, n, 2)
+        rad/s²; wheel_jerk (N, n, 2) rad/s³ (exact total time derivatives along the motion, by nested JVPs).
     """
 
     t: jax.Array
@@ -63,8 +73,8 @@ class Trajectory:
 @pytree_dataclass
 class Emulation:
     """An FK-driven rollout: ``pose``, ``beta_f``, ``wheel_angles`` like :class:`Trajectory`; ``residual`` (N,)
-    the FK rigidity residual (m/s); ``drift`` (N,) distance of the emulated M from the commanded M (m);
-    ``max_drift`` its maximum."""
+    the FK rigidity residual of the commanded wheel rates (m/s); ``drift`` (N,) distance of the emulated M from
+    the commanded M (m); ``max_drift`` its maximum."""
 
     t: jax.Array
     pose: jax.Array
@@ -75,16 +85,7 @@ class Emulation:
     max_drift: jax.Array
 
 
-def beam_motion(track: Track, profile: Profile, t):
-    """Commanded pose (3,) and twist (3,) of the beam at time ``t``: M on the track, φ = path heading ψ(s)."""
-    s, speed, _ = profile.at(t)
-    xy, psi, kappa = track.at(s)
-    pose = jnp.concatenate([xy, psi[None]])
-    twist = jnp.stack([jnp.cos(psi) * speed, jnp.sin(psi) * speed, kappa * speed])
-    return pose, twist
-
-
-def _flow(formation, track, profile):
+def _ik_flow(formation, motion):
     """IK along the commanded motion as a function of (t, β_f), and its exact total time derivatives.
 
     Returns ``rates(t, β_f) -> (α̇, β̇_f)`` and ``derivatives(t, β_f, order) -> (α̇, α̈[, α⃛])``, the latter by
@@ -92,14 +93,14 @@ def _flow(formation, track, profile):
     """
 
     def rates(t, beta_f):
-        pose, twist = beam_motion(track, profile, t)
+        pose, twist = motion.pose_twist(t)
         return inverse_kinematics(formation, pose, beta_f, twist)
 
     def first(t, beta_f):
         (w, bd), (w_dot, bd_dot) = jax.jvp(rates, (t, beta_f), (jnp.ones_like(t), rates(t, beta_f)[1]))
         return (w, bd, w_dot), (w_dot, bd_dot)
 
-    def derivatives(t, beta_f, order=2):
+    def derivatives(t, beta_f, order):
         if order == 1:
             w, _, w_dot = first(t, beta_f)[0]
             return w, w_dot
@@ -110,40 +111,176 @@ def _flow(formation, track, profile):
     return rates, derivatives
 
 
-def n_steps_for(profile: Profile, dt: float) -> int:
-    """Steps of ``dt`` that cover the profile's duration (a static Python int; needs a concrete profile)."""
-    try:
-        duration = float(np.max(np.asarray(profile.duration)))
-    except jax.errors.TracerArrayConversionError as err:
-        raise ValueError("profile is traced (vmapped or jitted); pass n_steps explicitly") from err
-    return max(1, math.ceil(duration / dt - 1e-9))
+def _ik_source(formation, motion, beta_f0, dt, integrator, order):
+    """(y0, advance): the IK flow as a source of samples; ``order`` 2 computes jerks, 1 leaves them NaN.
 
-
-def _dt(dt) -> float:
-    return _checks.positive("dt", dt, "the time step in seconds")
-
-
-@partial(jax.jit, static_argnames=("n_steps", "integrator"))
-def _simulate(formation, track, profile, beta_f0, dt, n_steps, integrator):
-    rates, derivatives = _flow(formation, track, profile)
+    ``advance(y, k) -> (y_next, sample_k)``: the sample at t = k·dt from the state y there, and the state one
+    integrator step later.
+    """
+    rates, derivatives = _ik_flow(formation, motion)
 
     def deriv(t, y):
         w, bd = rates(t, y[0])
         return bd, w
 
-    def body(y, k):
+    def advance(y, k):
         t = k * dt
         beta_f, alpha = y
-        s, speed, _ = profile.at(t)
-        pose, twist = beam_motion(track, profile, t)
+        s, speed = motion.progress(t)
+        pose, twist = motion.pose_twist(t)
         w, bd = rates(t, beta_f)
-        _, w_dot, w_ddot = derivatives(t, beta_f)
-        record = Trajectory(t, s, speed, pose, twist, beta_f, bd, alpha, w, w_dot, w_ddot)
-        return integrator.step(deriv, t, y, dt), record
+        if order == 2:
+            _, w_dot, w_ddot = derivatives(t, beta_f, 2)
+        else:
+            (_, w_dot), w_ddot = derivatives(t, beta_f, 1), jnp.full_like(w, jnp.nan)
+        sample = Trajectory(t, s, speed, pose, twist, beta_f, bd, alpha, w, w_dot, w_ddot)
+        return integrator.step(deriv, t, y, dt), sample
 
-    alpha0 = jnp.zeros((formation.n_robots, 2), beta_f0.dtype)
-    _, traj = jax.lax.scan(body, (beta_f0, alpha0), jnp.arange(n_steps + 1, dtype=beta_f0.dtype))
+    return (beta_f0, jnp.zeros((formation.n_robots, 2), beta_f0.dtype)), advance
+
+
+def _emulator_step(formation, integrator, y: State, a: Trajectory, b: Trajectory, dt) -> State:
+    """One FK step from sample ``a`` to ``b``: wheel rates between them by cubic Hermite interpolation of the
+    rates and accelerations at both ends."""
+
+    def wheel_rates(t):
+        x = (t - a.t) / dt
+        h00, h10 = (1 + 2 * x) * (1 - x) ** 2, x * (1 - x) ** 2
+        h01, h11 = x * x * (3 - 2 * x), x * x * (x - 1)
+        return h00 * a.wheel_rates + h10 * dt * a.wheel_accel + h01 * b.wheel_rates + h11 * dt * b.wheel_accel
+
+    def deriv(t, y):
+        w = wheel_rates(t)
+        twist, bd, _ = forward_kinematics(formation, y.pose, y.beta_f, w)
+        return State(twist, bd, w)
+
+    return integrator.step(deriv, a.t, y, dt)
+
+
+@pytree_dataclass
+class _EmulatedSample:
+    """The emulator's state at a sample, with the FK residual of the commanded rates and the drift of M there."""
+
+    state: State
+    residual: jax.Array
+    drift: jax.Array
+
+
+def _emulated(formation, y: State, sample: Trajectory) -> _EmulatedSample:
+    _, _, residual = forward_kinematics(formation, y.pose, y.beta_f, sample.wheel_rates)
+    return _EmulatedSample(y, residual, safe_norm(y.pose[:2] - sample.pose[:2]))
+
+
+def _scan(formation, y0, advance, xs, dt, integrator, *, emulator: bool, fold=None, init=None):
+    """THE loop over samples k = 0 … N (see the module docstring).
+
+    Args:
+        y0, advance: the source's carry and ``advance(carry, x) -> (carry, sample)`` for each scanned ``x`` in
+            ``xs``, one per sample. emulator: stream the FK emulator beside the samples (it starts at sample 0
+            and steps from sample k − 1 to k). fold, init: ``fold(acc, sample, emulated_or_None) -> acc``
+            reduces the records, from ``init``, instead of stacking them.
+
+    Returns:
+        ``(samples, emulated)`` stacked (``emulated`` None without the emulator), or the folded accumulator.
+    """
+    first = jax.eval_shape(lambda: advance(y0, jax.tree.map(lambda x: x[0], xs))[1])
+    placeholder = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), first)
+    e_init = _emulated(formation, State(placeholder.pose, placeholder.beta_f, placeholder.wheel_angles), placeholder)
+
+    def body(carry, x):
+        y, prev, e, acc, started = carry
+        y, sample = advance(y, x)
+        if emulator:
+            prev = jax.tree.map(lambda a, b: jnp.where(started, a, b), prev, sample)
+            start = State(sample.pose, sample.beta_f, sample.wheel_angles)
+            state = _emulator_step(formation, integrator, e.state, prev, sample, dt)
+            state = jax.tree.map(lambda a, b: jnp.where(started, a, b), state, start)
+            e = _emulated(formation, state, sample)
+        record = (sample, e if emulator else None)
+        if fold is None:
+            return (y, sample, e, acc, jnp.asarray(True)), record
+        return (y, sample, e, fold(acc, *record), jnp.asarray(True)), None
+
+    carry = (y0, placeholder, e_init, init, jnp.asarray(False))
+    (_, _, _, acc, _), stacked = jax.lax.scan(body, carry, xs)
+    return acc if fold is not None else stacked
+
+
+@partial(jax.jit, static_argnames=("n_steps", "integrator", "order"))
+def rollout_steps(formation, motion, beta_f0, dt, n_steps: int, integrator, order: int = 2) -> Trajectory:
+    """The compiled core of :func:`rollout`, without argument checks (``dt`` may be traced; ``integrator`` an
+    object; ``order`` 1 skips the jerks, NaN). One compilation per (shapes, motion kind, n_steps, integrator,
+    order), shared by every caller (the path table, tracking)."""
+    y0, advance = _ik_source(formation, motion, beta_f0, dt, integrator, order)
+    ks = jnp.arange(n_steps + 1, dtype=beta_f0.dtype)
+    traj, _ = _scan(formation, y0, advance, ks, dt, integrator, emulator=False)
     return traj
+
+
+def streamed(formation, motion, beta_f0, dt, n_steps, integrator, fold, init, *, order):
+    """The rollout with the emulator streamed beside it, its records folded by ``fold`` (for batch metrics):
+    memory does not grow with ``n_steps``. Not jitted (the caller's batch is)."""
+    y0, advance = _ik_source(formation, motion, beta_f0, dt, integrator, order)
+    ks = jnp.arange(n_steps + 1, dtype=beta_f0.dtype)
+    return _scan(formation, y0, advance, ks, dt, integrator, emulator=True, fold=fold, init=init)
+
+
+def initial_angles(formation: Formation, beta_f0):
+    """β_f(0) (n,) checked, default zeros (robots along the beam), in the formation's float dtype."""
+    n = formation.n_robots
+    dtype = jnp.result_type(formation.beam_length, float)
+    return jnp.zeros((n,), dtype) if beta_f0 is None else _checks.shapes(beta_f0=(beta_f0, (n,)))[0]
+
+
+def rollout(
+    formation: Formation,
+    motion: Motion,
+    dt: float = 0.01,
+    *,
+    n_steps: int | None = None,
+    beta_f0=None,
+    integrator="rk4",
+) -> Trajectory:
+    """IK-driven rollout of one formation following a beam ``motion`` (jit/vmap/grad-able over its arguments).
+
+    Args:
+        formation: the geometry (one formation; ``jax.vmap`` for a batch).
+        motion: a :class:`~jaxbeam.motion.Motion` (:class:`~jaxbeam.motion.PathMotion`,
+            :class:`~jaxbeam.motion.SplineMotion`).
+        dt: step in seconds (> 0).
+        n_steps: number of steps; default covers ``motion.duration`` (read from a concrete motion, also one
+            closed over inside ``jit``; a traced motion needs ``n_steps``).
+        beta_f0: initial junction angles β_f (n,), rad; default 0 (robots along the beam).
+        integrator: ``"rk4"`` (default), ``"heun"``, ``"euler"`` or an integrator object.
+
+    Returns:
+        A :class:`Trajectory` with N = n_steps + 1 samples at t = 0, dt, …, n_steps·dt.
+
+    Example:
+        >>> import jaxbeam as jb
+        >>> track = jb.corner_track()
+        >>> traj = jb.rollout(jb.Formation(), jb.PathMotion(track, jb.speed_profile(track)), dt=0.1)
+        >>> traj.wheel_rates.shape
+        (536, 2, 2)
+    """
+    dt = _checks.positive("dt", dt, "the time step in seconds")
+    if not isinstance(formation, Formation):
+        raise ValueError(f"formation={formation!r} must be a jaxbeam Formation")
+    if jnp.ndim(formation.beam_length) != 0:
+        raise ValueError("formation is a batch; rollout takes one formation (use jax.vmap or jb.sweep)")
+    if not isinstance(motion, Motion):
+        raise ValueError(f"motion={motion!r} must be a jaxbeam Motion (jb.PathMotion or jb.SplineMotion)")
+    integrator = resolve(integrator)
+    n_steps = motion.n_steps(dt) if n_steps is None else count("n_steps", n_steps)
+    beta_f0 = initial_angles(formation, beta_f0)
+    return rollout_steps(formation, motion, beta_f0, jnp.asarray(dt, beta_f0.dtype), n_steps, integrator)
+
+
+def count(name: str, value) -> int:
+    """A whole number >= 1 (a static count such as ``n_steps``); ValueError naming ``name`` otherwise."""
+    if isinstance(value, bool) or int(_checks.positive(name, value, "a whole number >= 1")) != value:
+        raise ValueError(f"{name}={value!r} is invalid; give a whole number >= 1")
+    return int(value)
 
 
 def simulate(
@@ -156,70 +293,26 @@ def simulate(
     n_steps: int | None = None,
     integrator="rk4",
 ) -> Trajectory:
-    """IK-driven rollout of one formation along ``track`` with ``profile`` (jit/vmap-able over ``formation``).
-
-    Args:
-        formation: the geometry (one formation). track, profile: the commanded path and speed.
-        dt: step in seconds (> 0). beta_f0: initial junction angles (n,), default 0 (robots along the beam).
-        n_steps: number of steps; default covers ``profile.duration`` (needs a concrete profile).
-        integrator: ``"rk4"`` (default), ``"heun"``, ``"euler"`` or an integrator object.
-
-    Returns:
-        A :class:`Trajectory` with N = n_steps + 1 samples at t = 0, dt, …, n_steps·dt.
-    """
-    dt = _dt(dt)
-    integrator = resolve(integrator)
-    n = formation.n_robots
-    if jnp.ndim(formation.beam_length) != 0:
-        raise ValueError("formation is a batch; simulate takes one formation (use jax.vmap or jb.sweep)")
-    n_steps = n_steps_for(profile, dt) if n_steps is None else int(_checks.positive("n_steps", n_steps, "a count"))
-    dtype = jnp.result_type(formation.beam_length, float)
-    beta_f0 = jnp.zeros((n,), dtype) if beta_f0 is None else _checks.shapes(beta_f0=(beta_f0, (n,)))[0]
-    return _simulate(formation, track, profile, beta_f0, jnp.asarray(dt, beta_f0.dtype), n_steps, integrator)
-
-
-def _interpolate(samples, dt, t):
-    """4-point cubic Lagrange interpolation of uniformly sampled ``samples`` (N, ...) at time ``t`` (O(dt⁴))."""
-    n = samples.shape[0]
-    x = t / dt
-    k = jnp.clip(jnp.floor(x).astype(jnp.int32) - 1, 0, max(n - 4, 0))
-    u = x - k
-    idx = k + jnp.arange(min(4, n))
-    nodes = jnp.arange(min(4, n), dtype=u.dtype)
-    weights = jnp.stack(
-        [
-            jnp.prod(jnp.where(nodes != j, (u - nodes) / jnp.where(nodes != j, j - nodes, 1.0), 1.0))
-            for j in range(min(4, n))
-        ]
+    """Shorthand for ``rollout(formation, PathMotion(track, profile), dt, ...)``: M along the track at the
+    profile's speed, the beam tangent to it (paper Figs 3–7). Arguments as for :func:`rollout`."""
+    return rollout(
+        formation, PathMotion(track, profile), dt, n_steps=n_steps, beta_f0=beta_f0, integrator=integrator
     )
-    return jnp.tensordot(weights, samples[idx], axes=1)
 
 
 @partial(jax.jit, static_argnames=("integrator",))
 def _emulate(formation, traj, integrator):
     dt = traj.t[1] - traj.t[0]
-
-    def deriv(t, y):
-        w = _interpolate(traj.wheel_rates, dt, t)
-        twist, bd, _ = forward_kinematics(formation, y.pose, y.beta_f, w)
-        return State(twist, bd, w)
-
-    def body(y, k):
-        t = traj.t[k]
-        _, _, res = forward_kinematics(formation, y.pose, y.beta_f, traj.wheel_rates[k])
-        return integrator.step(deriv, t, y, dt), (y, res)
-
-    y0 = State(traj.pose[0], traj.beta_f[0], traj.wheel_angles[0])
-    _, (states, residual) = jax.lax.scan(body, y0, jnp.arange(traj.t.shape[0]))
-    drift = safe_norm(states.pose[:, :2] - traj.pose[:, :2])
-    return Emulation(traj.t, states.pose, states.beta_f, states.wheel_angles, residual, drift, jnp.max(drift))
+    _, e = _scan(formation, None, lambda y, row: (y, row), traj, dt, integrator, emulator=True)
+    return Emulation(traj.t, e.state.pose, e.state.beta_f, e.state.wheel_angles, e.residual, e.drift, jnp.max(e.drift))
 
 
 def emulate(formation: Formation, traj: Trajectory, *, integrator="rk4") -> Emulation:
-    """The paper's emulator: integrates pose, β_f and α from ``traj.wheel_rates`` by forward kinematics.
+    """The paper's emulator: integrates pose, β_f and α from the sampled wheel rates by forward kinematics.
 
-    Wheel rates between samples (RK stages) come from 4-point cubic interpolation, so the emulated path
-    converges to the commanded one at the integrator's order (up to 4) as dt shrinks.
+    Between samples the wheel rates follow the cubic Hermite interpolant of ``traj.wheel_rates`` and
+    ``traj.wheel_accel`` (O(dt⁴)), so the emulated path converges to the commanded one at the integrator's
+    order (up to 4) as dt shrinks. :func:`jaxbeam.sweep` streams the same emulator beside its rollouts.
 
     Args:
         formation: the geometry. traj: a :class:`Trajectory` (uniform ``t``, at least 2 samples); its first
@@ -228,6 +321,8 @@ def emulate(formation: Formation, traj: Trajectory, *, integrator="rk4") -> Emul
     Returns:
         An :class:`Emulation`.
     """
-    if traj.t.shape[0] < 2:
-        raise ValueError(f"traj has {traj.t.shape[0]} sample(s); the emulator needs at least 2")
+    if not isinstance(traj, Trajectory):
+        raise ValueError(f"traj={type(traj).__name__} must be a jaxbeam Trajectory (from jb.rollout/jb.simulate)")
+    if traj.t.ndim != 1 or traj.t.shape[0] < 2:
+        raise ValueError(f"traj has {traj.t.shape[0] if traj.t.ndim else 0} sample(s); the emulator needs at least 2")
     return _emulate(formation, traj, resolve(integrator))
