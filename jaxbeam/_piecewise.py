@@ -25,7 +25,7 @@ def evaluate(knots, coeffs, t, order: int):
     t = jnp.asarray(t)
     n_pieces, degree = coeffs.shape[0], coeffs.shape[1] - 1
     trailing = coeffs.shape[2:]
-    k = jnp.clip(jnp.searchsorted(knots, t, side="right") - 1, 0, n_pieces - 1)
+    k = jnp.clip(jnp.searchsorted(knots, t, side="right", method="compare_all") - 1, 0, n_pieces - 1)
     span = knots[k + 1] - knots[k]
     span = jnp.where(span > 0, span, 1.0)
     inside = (t >= knots[0]) & (t <= knots[-1])

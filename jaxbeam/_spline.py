@@ -101,6 +101,11 @@ def _full_matrices(spans: int, tau: np.ndarray, degree: int = DEGREE):
     return mats, w
 
 
+def values(spans: int, tau, degree: int = DEGREE) -> np.ndarray:
+    """(P, spans + degree): every B-spline basis function (boundary ones included) at the points ``tau`` (P,)."""
+    return BSpline.design_matrix(np.asarray(tau, float), knots(spans, degree), degree).toarray()
+
+
 @functools.lru_cache(maxsize=16)
 def piece_matrix(spans: int, degree: int) -> np.ndarray:
     """(spans, degree + 1, spans + degree): maps all B-spline coefficients (uniform clamped knots on [0, 1]) to the
@@ -110,10 +115,9 @@ def piece_matrix(spans: int, degree: int) -> np.ndarray:
     u = np.linspace(0.0, 1.0, degree + 1)
     edges = np.linspace(0.0, 1.0, spans + 1)
     tau = np.minimum((edges[:-1, None] + u[None, :] / spans).reshape(-1), 1.0)
-    values = BSpline.design_matrix(tau, knots(spans, degree), degree).toarray()
-    values = values.reshape(spans, degree + 1, -1)
+    at = values(spans, tau, degree).reshape(spans, degree + 1, -1)
     inverse = np.linalg.inv(np.vander(u, degree + 1, increasing=True))
-    return np.einsum("ij,sjm->sim", inverse, values)
+    return np.einsum("ij,sjm->sim", inverse, at)
 
 
 def basis_at(spans: int, tau: np.ndarray) -> SplineBasis:

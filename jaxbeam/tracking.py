@@ -1,13 +1,17 @@
 """Fixed-time tracking: when the duration is too short to follow the track exactly within the wheel limits,
 command the beam so that M stays as close to the track as the limits allow and ends at rest at the track's end.
 
-The commanded beam motion (x_M, y_M, φ)(t) is a quartic B-spline in τ = t/T whose first and last four
-coefficients are pinned to the start and end poses, so it starts and ends at rest with zero acceleration and
-jerk, and its velocity is C2. The junction angles follow from the IK ODE, integrated by RK4 in a ``lax.scan``;
-wheel rates and accelerations come from the IK (accelerations exactly, by a JVP along the motion). The optax
-backend minimises the mean squared distance of M from the track with the limits in an augmented Lagrangian,
-differentiating through the scan; the CasADi backend hands the same objective and limit rows, with their
-Jacobians from JAX, to IPOPT as callbacks, so the limits hold as hard constraints at every rollout step.
+The commanded beam motion is a :class:`~jaxbeam.motion.SplineMotion`: (x_M, y_M, φ)(t) a quartic B-spline in
+τ = t/T whose first and last four control poses are pinned to the start and end poses, so it starts and ends
+at rest with zero acceleration and jerk, and its velocity is C2. The rollout is :func:`jaxbeam.rollout`'s
+core (RK4 on β_f in one ``lax.scan``); the wheel rates and accelerations along it are exact (IK and a JVP
+along the motion). The optax backend minimises the mean squared distance of M from the track with the limits
+in an augmented Lagrangian, differentiating through the scan; the CasADi backend hands the same objective and
+limit rows, with their Jacobians from JAX, to IPOPT as callbacks, so the limits hold as hard constraints at
+every rollout step.
+
+This module takes the time-optimal profile (and so the minimum time) as an input; :func:`jaxbeam.optimize.fixed_time`
+computes it and calls :func:`fixed_time` here.
 """
 
 from __future__ import annotations
@@ -15,19 +19,29 @@ from __future__ import annotations
 import dataclasses
 from functools import partial
 
+import casadi as ca
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from scipy.interpolate import BSpline
 
+from jaxbeam import _spline
 from jaxbeam._checks import positive
+from jaxbeam._pytree import pytree_dataclass
+from jaxbeam._status import Status
 from jaxbeam.formation import Formation
-from jaxbeam.kinematics import inverse_kinematics
-from jaxbeam.limits import WheelLimits
+from jaxbeam.integrators import RK4
+from jaxbeam.limits import TracedLimits, WheelLimits
+from jaxbeam.motion import Motion, PathMotion, SplineMotion
+from jaxbeam.profile import Profile
+from jaxbeam.rollout import count, initial_angles, rollout_steps
 from jaxbeam.track import Track
 
-DEGREE = 4
+__all__ = ["TrackingResult", "fixed_time"]
+
+DEGREE = 4  # quartic: four pinned controls at each end give rest with zero acceleration and jerk
+_BACKENDS = ("optax", "casadi")
+_OPTIONS = {"optax": ("outer", "inner", "lr"), "casadi": ("max_iter", "ipopt")}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,16 +49,19 @@ class TrackingResult:
     """Outcome of :func:`jaxbeam.optimize.fixed_time`.
 
     Attributes:
-        duration: T, s. status: ``"converged"``, ``"limits_violated"`` or ``"exact"`` (the track can be followed
-            exactly in T). message: a plain sentence. t (N,), pose (N, 3), twist (N, 3), beta_f (N, n),
-            wheel_rates (N, n, 2), wheel_accel (N, n, 2): the commanded motion. tracking_error (N,): distance of
-            M from the track, m; max_error, rms_error: its maximum and RMS. max_violation: largest relative
-            excess over a wheel limit (≤ 0 when all hold). minimum_time: the exact-track minimum T*, s.
+        duration: T, s. status: a :class:`~jaxbeam._status.Status` — ``EXACT`` (the track is followed exactly
+            in T), ``CONVERGED``, ``LIMITS_VIOLATED`` or ``FAILED``. message: a plain sentence saying what to do.
+        motion: the commanded :class:`~jaxbeam.motion.Motion` (pass it to :func:`jaxbeam.rollout`).
+        t (N,), pose (N, 3), twist (N, 3), beta_f (N, n), wheel_rates (N, n, 2), wheel_accel (N, n, 2): the
+            commanded motion at N = n_steps + 1 samples. tracking_error (N,): distance of M from the track, m;
+            max_error, rms_error: its maximum and RMS. max_violation: largest relative excess over a wheel limit
+            (≤ 0 when all hold). minimum_time: the exact-track minimum T*, s. backend: ``"optax"``/``"casadi"``.
     """
 
     duration: float
-    status: str
+    status: Status
     message: str
+    motion: Motion
     t: np.ndarray
     pose: np.ndarray
     twist: np.ndarray
@@ -58,71 +75,55 @@ class TrackingResult:
     minimum_time: float
     backend: str = "optax"
 
-
-def _basis(spans, samples):
-    """Quartic B-spline basis on [0, 1] at ``samples`` (value, 1st, 2nd derivative), all coefficients."""
-    inner = np.linspace(0.0, 1.0, spans + 1)
-    knots = np.concatenate([[0.0] * DEGREE, inner, [1.0] * DEGREE])
-    n = spans + DEGREE
-    out = []
-    for nu in range(3):
-        cols = [
-            BSpline(knots, np.eye(n)[k], DEGREE).derivative(nu)(samples)
-            if nu
-            else BSpline(knots, np.eye(n)[k], DEGREE)(samples)
-            for k in range(n)
-        ]
-        out.append(np.stack(cols, 1))
-    return out
+    @property
+    def success(self) -> bool:
+        return self.status.ok
 
 
-def _motion(free, start, end, bases, duration):
-    """Pose, twist and twist rate at the basis' samples from the free coefficients (M−4, 3)."""
-    coeffs = jnp.concatenate([jnp.broadcast_to(start, (DEGREE, 3)), free, jnp.broadcast_to(end, (DEGREE, 3))])
-    b0, b1, b2 = (jnp.asarray(b) for b in bases)
-    return b0 @ coeffs, b1 @ coeffs / duration, b2 @ coeffs / duration**2
-
-
-def _rollout(formation, free, start, end, bases_half, duration, steps):
-    """RK4 on β_f with the IK along the commanded motion; returns samples at the N+1 full steps."""
-    pose, twist, twist_dot = _motion(free, start, end, bases_half, duration)  # at t = k·dt/2
-    dt = duration / steps
-    n = formation.n_robots
-
-    def rates(k2, beta_f):
-        return inverse_kinematics(formation, pose[k2], beta_f, twist[k2])
-
-    def body(beta_f, k):
-        k2 = 2 * k
-        w, bd = rates(k2, beta_f)
-        _, (w_dot, _) = jax.jvp(
-            lambda p, b, tw: inverse_kinematics(formation, p, b, tw),
-            (pose[k2], beta_f, twist[k2]),
-            (twist[k2], bd, twist_dot[k2]),
-        )
-        k1 = bd
-        k2_ = rates(k2 + 1, beta_f + dt / 2 * k1)[1]
-        k3 = rates(k2 + 1, beta_f + dt / 2 * k2_)[1]
-        k4 = rates(jnp.minimum(k2 + 2, 2 * steps), beta_f + dt * k3)[1]
-        return beta_f + dt / 6 * (k1 + 2 * k2_ + 2 * k3 + k4), (beta_f, w, w_dot)
-
-    _, (beta, w, w_dot) = jax.lax.scan(body, jnp.zeros(n, pose.dtype), jnp.arange(steps + 1))
-    return pose[::2], twist[::2], beta, w, w_dot
-
-
-def _distance(xy, track_xy):
+def _squared_distance(xy, track_xy):
+    """Squared distance (N,) of points ``xy`` (N, 2) from the track's dense samples ``track_xy`` (P, 2)."""
     d2 = jnp.sum((xy[:, None, :] - track_xy[None, :, :]) ** 2, -1)
     return jnp.min(d2, axis=1)
 
 
-@partial(jax.jit, static_argnames=("steps", "outer", "inner", "limits"))
-def _solve(formation, free0, start, end, bases_half, track_xy, duration, *, steps, outer, inner, limits, lr):
-    scale = jnp.mean(jnp.abs(free0 - start)) + 1.0
+@pytree_dataclass(static=("n_steps",))
+class _Problem:
+    """The fixed-time problem in the free control poses (M − 8, 3) of the commanded spline (a pytree: one
+    compilation per shape, whatever the geometry, duration or limit values)."""
 
-    signed = _parts(formation, start, end, bases_half, track_xy, duration, steps, limits)
+    formation: Formation
+    start: jax.Array
+    end: jax.Array
+    duration: jax.Array
+    track_xy: jax.Array
+    limits: TracedLimits
+    n_steps: int
+
+    def motion(self, free) -> SplineMotion:
+        return SplineMotion.rest_to_rest(self.start, self.end, free, self.duration, degree=DEGREE)
+
+    def rollout(self, free):
+        beta_f0 = initial_angles(self.formation, None)
+        dt = self.duration / self.n_steps
+        return rollout_steps(self.formation, self.motion(free), beta_f0, dt, self.n_steps, RK4(), order=1)
+
+    def parts(self, free):
+        """(objective, signed limit rows in [-1, 1] where the limits hold) of the commanded motion."""
+        traj = self.rollout(free)
+        err = jnp.mean(_squared_distance(traj.pose[:, :2], self.track_xy))
+        rows = jnp.concatenate(
+            [(traj.wheel_rates / self.limits.max_rate).ravel(), (traj.wheel_accel / self.limits.max_accel).ravel()]
+        )
+        return err / 1e-4, rows
+
+
+@partial(jax.jit, static_argnames=("outer", "inner"))
+def _solve_optax(problem, free0, *, outer, inner, lr):
+    """Augmented Lagrangian: ``outer`` multiplier updates, each after ``inner`` Adam steps."""
+    scale = jnp.mean(jnp.abs(free0 - problem.start)) + 1.0
 
     def parts(free):
-        err, rows = signed(free)
+        err, rows = problem.parts(free)
         return err, jnp.abs(rows) - 1
 
     def augmented(free, lam, rho):
@@ -148,71 +149,52 @@ def _solve(formation, free0, start, end, bases_half, track_xy, duration, *, step
     return free
 
 
-def _parts(formation, start, end, bases_half, track_xy, duration, steps, limits):
-    """(objective(free), signed limit rows(free) in [-1, 1]) of the commanded motion, for both backends."""
+class _JaxCallback(ca.Callback):
+    """A jitted JAX function of the flat variables as a CasADi function, with an optional Jacobian callback."""
 
-    def parts(free):
-        pose, _, _, w, w_dot = _rollout(formation, free, start, end, bases_half, duration, steps)
-        err = jnp.mean(_distance(pose[:, :2], track_xy))
-        rows = jnp.concatenate([(w / limits.max_rate).ravel(), (w_dot / limits.max_accel).ravel()])
-        return err / 1e-4, rows
+    def __init__(self, name, n_in, rows, cols, fn, jac=None):
+        ca.Callback.__init__(self)
+        self.n_in, self.rows, self.cols, self.fn, self.jac = n_in, rows, cols, fn, jac
+        self.construct(name, {})
 
-    return parts
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.n_in, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self.rows, self.cols)
+
+    def eval(self, arg):
+        return [np.asarray(self.fn(jnp.asarray(np.asarray(arg[0]).ravel())), float)]
+
+    def has_jacobian(self):
+        return self.jac is not None
+
+    def get_jacobian(self, name, inames, onames, opts):
+        x, out = ca.MX.sym("x", self.n_in), ca.MX.sym("out", self.rows, self.cols)
+        return ca.Function(name, [x, out], [self.jac(x)], inames, onames)
 
 
-def _casadi_solve(formation, free0, start, end, bases_half, track_xy, duration, *, steps, limits, options):
+def _solve_casadi(problem, free0, options):
     """IPOPT with the wheel limits as hard constraints; the JAX rollout enters through CasADi callbacks that
     evaluate it and its Jacobian (forward-mode AD, one JVP per coefficient), with a limited-memory Hessian."""
-    import casadi as ca
-
-    parts = _parts(formation, start, end, bases_half, track_xy, duration, steps, limits)
-    shape = free0.shape
+    shape, n = free0.shape, free0.size
 
     def flat(fn):
         return jax.jit(lambda z: fn(z.reshape(shape)))
 
-    fns = {
-        "f": flat(lambda x: parts(x)[0][None]),
-        "g": flat(lambda x: parts(x)[1]),
-    }
-    fns["df"] = flat(lambda x: jax.grad(lambda y: parts(y)[0])(x).reshape(1, -1))
-    fns["dg"] = flat(lambda x: jax.jacfwd(lambda y: parts(y)[1])(x).reshape(-1, free0.size))
-    n = free0.size
-    m = int(fns["g"](jnp.asarray(free0).ravel()).shape[0])
-    sizes = {"f": 1, "g": m}
-    keep = []
-
-    class _Jax(ca.Callback):
-        def __init__(self, name, rows, cols, fn, jac=None):
-            ca.Callback.__init__(self)
-            self.rows, self.cols, self.fn, self.jac = rows, cols, fn, jac
-            self.construct(name, {})
-
-        def get_n_in(self):
-            return 1
-
-        def get_n_out(self):
-            return 1
-
-        def get_sparsity_in(self, i):
-            return ca.Sparsity.dense(n, 1)
-
-        def get_sparsity_out(self, i):
-            return ca.Sparsity.dense(self.rows, self.cols)
-
-        def eval(self, arg):
-            return [np.asarray(self.fn(jnp.asarray(np.asarray(arg[0]).ravel())), float)]
-
-        def has_jacobian(self):
-            return self.jac is not None
-
-        def get_jacobian(self, name, inames, onames, opts):
-            x, out = ca.MX.sym("x", n), ca.MX.sym("out", self.rows, self.cols)
-            return ca.Function(name, [x, out], [self.jac(x)], inames, onames)
-
-    for key in ("f", "g"):
-        jac = _Jax(f"d{key}", sizes[key], n, fns["d" + key])
-        keep += [jac, _Jax(key, sizes[key], 1, fns[key], jac)]
+    f = flat(lambda x: problem.parts(x)[0][None])
+    g = flat(lambda x: problem.parts(x)[1])
+    df = flat(lambda x: jax.grad(lambda y: problem.parts(y)[0])(x).reshape(1, -1))
+    dg = flat(lambda x: jax.jacfwd(lambda y: problem.parts(y)[1])(x).reshape(-1, n))
+    m = int(g(jnp.asarray(free0).ravel()).shape[0])
+    jac_f, jac_g = _JaxCallback("df", n, 1, n, df), _JaxCallback("dg", n, m, n, dg)
+    callbacks = [jac_f, jac_g, _JaxCallback("f", n, 1, 1, f, jac_f), _JaxCallback("g", n, m, 1, g, jac_g)]
     x = ca.MX.sym("x", n)
     ipopt = {
         "hessian_approximation": "limited-memory",
@@ -222,12 +204,29 @@ def _casadi_solve(formation, free0, start, end, bases_half, track_xy, duration, 
         "max_iter": int(options.get("max_iter", 150)),
         **dict(options.get("ipopt", {})),
     }
-    solver = ca.nlpsol(
-        "tracking", "ipopt", {"x": x, "f": keep[1](x), "g": keep[3](x)}, {"ipopt": ipopt, "print_time": False}
-    )
+    nlp = {"x": x, "f": callbacks[2](x), "g": callbacks[3](x)}
+    solver = ca.nlpsol("tracking", "ipopt", nlp, {"ipopt": ipopt, "print_time": False})
     sol = solver(x0=np.asarray(free0).ravel(), lbg=-np.ones(m), ubg=np.ones(m))
-    raw = solver.stats().get("return_status", "unknown")
-    return np.asarray(sol["x"]).reshape(shape), raw
+    return np.asarray(sol["x"]).reshape(shape), solver.stats().get("return_status", "unknown")
+
+
+def _validate(formation, track, limits, optimal_profile, backend, options):
+    if not isinstance(formation, Formation) or jnp.ndim(formation.beam_length) != 0:
+        raise ValueError("formation must be one jaxbeam Formation (fixed_time solves one formation at a time)")
+    if not isinstance(track, Track):
+        raise ValueError(f"track={track!r} must be a jaxbeam Track (see jaxbeam.make_track)")
+    if not isinstance(limits, WheelLimits):
+        raise ValueError(f"limits={limits!r} must be a jaxbeam.WheelLimits")
+    if not isinstance(optimal_profile, Profile) or np.ndim(optimal_profile.knots) != 1:
+        raise ValueError(
+            "optimal_profile must be one time-optimal jaxbeam Profile (jb.optimize.time_optimal(...).profile)"
+        )
+    if backend not in _BACKENDS:
+        raise ValueError(f"backend={backend!r} is unknown; choose one of {_BACKENDS}")
+    unknown = sorted(set(options) - set(_OPTIONS[backend]))
+    if unknown:
+        valid = list(_OPTIONS[backend])
+        raise ValueError(f"options={unknown} are not {backend} options for fixed_time; choose from {valid}")
 
 
 def fixed_time(
@@ -235,100 +234,96 @@ def fixed_time(
     track: Track,
     limits: WheelLimits,
     duration: float,
-    backend: str = "optax",
     *,
+    optimal_profile: Profile,
+    backend: str = "optax",
     spans: int = 24,
-    steps: int = 200,
+    n_steps: int = 200,
     options: dict | None = None,
-):
-    """Commands the beam for a fixed ``duration``: exactly along the track when the limits allow it, else as
-    close to the track as the (penalised) limits allow, ending at rest at the track's end.
+) -> TrackingResult:
+    """Commands the beam for a fixed ``duration``: exactly along the track when the limits allow it (the
+    time-optimal profile slowed down), else as close to the track as the limits allow, ending at rest at the
+    track's end.
 
     Args:
-        formation: one formation. track, limits: as for :func:`time_optimal`. duration: T, s (> 0).
-        backend: ``"optax"`` (augmented Lagrangian through the ``lax.scan`` rollout, limits penalised) or
-            ``"casadi"`` (IPOPT, limits hard at every rollout step; the JAX rollout and its Jacobian enter as
-            CasADi callbacks). spans: B-spline spans of the commanded motion. steps: RK4 steps of the rollout.
-            options: optax ``outer``, ``inner``, ``lr``; casadi ``max_iter``, ``ipopt``.
+        formation: one formation. track, limits: as for :func:`jaxbeam.optimize.time_optimal`.
+        duration: T, s (> 0). optimal_profile: the time-optimal profile on this track under these limits (its
+            duration is the minimum time T*). backend: ``"optax"`` (augmented Lagrangian through the rollout,
+            limits penalised) or ``"casadi"`` (IPOPT, limits hard at every rollout step). spans: B-spline spans
+            of the commanded motion (≥ 1). n_steps: RK4 steps of the rollout (≥ 1). options: optax ``outer``,
+            ``inner``, ``lr``; casadi ``max_iter``, ``ipopt`` (unknown keys are an error).
 
     Returns:
         A :class:`TrackingResult` with the tracking error.
     """
-    from jaxbeam.optimize import stretch, time_optimal
-
     duration = positive("duration", duration, "a duration in seconds")
-    if backend not in ("optax", "casadi"):
-        raise ValueError(f"backend={backend!r} is unknown; choose 'optax' or 'casadi'")
-    best = time_optimal(formation, track, limits, backend="optax", intervals=max(4 * spans, 60))
-    t_min = float(best.duration)
-    exact = duration >= t_min
-    tau_half = np.linspace(0.0, 1.0, 2 * steps + 1)
-    bases = _basis(spans, tau_half)
-    profile = stretch(best, duration) if exact else best.profile
-    s = np.asarray(profile.at(jnp.asarray(tau_half * (duration if exact else t_min)))[0])
-    xy, psi, _ = track.at(jnp.asarray(s))
-    target = np.concatenate([np.asarray(xy), np.unwrap(np.asarray(psi))[:, None]], 1)
-    start, end = target[0], target[-1]
-    b0 = bases[0]
-    rhs = target - b0[:, :4] @ np.tile(start, (4, 1)) - b0[:, -4:] @ np.tile(end, (4, 1))
-    free0 = np.linalg.lstsq(b0[:, 4:-4], rhs, rcond=None)[0]
+    options = dict(options or {})
+    _validate(formation, track, limits, optimal_profile, backend, options)
+    spans, n_steps = count("spans", spans), count("n_steps", n_steps)
+    t_min = optimal_profile.duration
+    beta_f0 = initial_angles(formation, None)
     track_xy = jnp.asarray(track.position(jnp.linspace(0.0, float(track.length), 1500)))
-    args = (formation, jnp.asarray(free0), jnp.asarray(start), jnp.asarray(end), bases, track_xy, duration)
-    opts = options or {}
-    raw = None
-    if exact:
-        free = None
-    elif backend == "casadi":
-        free, raw = _casadi_solve(*args, steps=steps, limits=limits, options=opts)
-    else:
-        free = _solve(
-            *args,
-            steps=steps,
-            outer=int(opts.get("outer", 8)),
-            inner=int(opts.get("inner", 150)),
-            limits=limits,
-            lr=float(opts.get("lr", 0.003)),
-        )
-    if exact:  # follow the track itself with the slowed time-optimal profile: zero tracking error
-        from jaxbeam.rollout import simulate
-
-        traj = simulate(formation, track, profile, duration / steps, n_steps=steps)
-        pose, twist, beta, w, w_dot = (
-            np.asarray(x) for x in (traj.pose, traj.twist, traj.beta_f, traj.wheel_rates, traj.wheel_accel)
-        )
+    if duration >= t_min:  # follow the track itself with the slowed time-optimal profile: zero tracking error
+        motion = PathMotion(track, optimal_profile.retimed(duration))
+        traj = rollout_steps(formation, motion, beta_f0, duration / n_steps, n_steps, RK4())
         err = np.asarray(jnp.linalg.norm(traj.pose[:, :2] - track.position(traj.s), axis=-1))
+        raw = None
     else:
-        pose, twist, beta, w, w_dot = (
-            np.asarray(x)
-            for x in _rollout(
-                formation, jnp.asarray(free), jnp.asarray(start), jnp.asarray(end), bases, duration, steps
-            )
+        tau = np.linspace(0.0, 1.0, 2 * n_steps + 1)
+        s = np.asarray(optimal_profile.at(jnp.asarray(tau * t_min))[0])  # the time-optimal path, squeezed into T
+        xy, psi, _ = track.at(jnp.asarray(s))
+        target = np.concatenate([np.asarray(xy), np.unwrap(np.asarray(psi))[:, None]], 1)
+        start, end = target[0], target[-1]
+        basis = _spline.values(spans, tau, DEGREE)
+        rhs = target - basis[:, :DEGREE] @ np.tile(start, (DEGREE, 1)) - basis[:, -DEGREE:] @ np.tile(end, (DEGREE, 1))
+        free0 = np.linalg.lstsq(basis[:, DEGREE:-DEGREE], rhs, rcond=None)[0]
+        problem = _Problem(
+            formation, jnp.asarray(start), jnp.asarray(end), jnp.asarray(duration), track_xy, limits.traced(), n_steps
         )
-        err = np.sqrt(np.asarray(_distance(jnp.asarray(pose[:, :2]), track_xy)))
+        if backend == "casadi":
+            free, raw = _solve_casadi(problem, free0, options)
+        else:
+            opts = {"outer": 8, "inner": 150, "lr": 0.003, **options}
+            outer, inner, lr = int(opts["outer"]), int(opts["inner"]), float(opts["lr"])
+            free = _solve_optax(problem, jnp.asarray(free0), outer=outer, inner=inner, lr=lr)
+            raw = None
+        motion = problem.motion(jnp.asarray(free))
+        traj = problem.rollout(jnp.asarray(free))
+        err = np.sqrt(np.asarray(_squared_distance(traj.pose[:, :2], track_xy)))
+    w, w_dot = np.asarray(traj.wheel_rates), np.asarray(traj.wheel_accel)
     viol = float(max(np.max(np.abs(w)) / limits.max_rate, np.max(np.abs(w_dot)) / limits.max_accel) - 1)
-    if exact:
-        status, msg = "exact", f"T = {duration:g} s >= minimum {t_min:.3f} s: the track is followed exactly"
-    elif raw is not None and raw not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
-        status, msg = "failed", f"IPOPT did not converge: {raw} (max limit excess {100 * max(viol, 0):.2f}%)"
-    elif viol <= 0.01:
-        status, msg = "converged", f"limits hold (max excess {100 * max(viol, 0):.2f}%); max error {err.max():.3f} m"
-    else:
-        status, msg = "limits_violated", f"the solution still exceeds a limit by {100 * viol:.1f}%"
-    t = np.linspace(0.0, duration, steps + 1)
+    status, message = _outcome(duration, t_min, raw, viol, float(err.max()))
     return TrackingResult(
-        duration,
-        status,
-        msg,
-        t,
-        pose,
-        twist,
-        beta,
-        w,
-        w_dot,
-        err,
-        float(err.max()),
-        float(np.sqrt(np.mean(err**2))),
-        viol,
-        t_min,
-        backend,
+        duration=duration,
+        status=status,
+        message=message,
+        motion=motion,
+        t=np.asarray(traj.t),
+        pose=np.asarray(traj.pose),
+        twist=np.asarray(traj.twist),
+        beta_f=np.asarray(traj.beta_f),
+        wheel_rates=w,
+        wheel_accel=w_dot,
+        tracking_error=err,
+        max_error=float(err.max()),
+        rms_error=float(np.sqrt(np.mean(err**2))),
+        max_violation=viol,
+        minimum_time=t_min,
+        backend=backend,
+    )
+
+
+def _outcome(duration, t_min, raw, viol, max_error):
+    if duration >= t_min:
+        return Status.EXACT, f"T = {duration:g} s >= minimum {t_min:.3f} s: the track is followed exactly"
+    if raw is not None and raw not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+        return Status.FAILED, (
+            f"IPOPT did not converge ({raw}; max limit excess {100 * max(viol, 0):.2f}%): raise options['max_iter'] "
+            "or lengthen the duration"
+        )
+    if viol <= 0.01:
+        return Status.CONVERGED, f"limits hold (max excess {100 * max(viol, 0):.2f}%); max error {max_error:.3f} m"
+    return Status.LIMITS_VIOLATED, (
+        f"the motion still exceeds a limit by {100 * viol:.1f}%: use backend='casadi' for hard limits, raise "
+        "options['outer'], or lengthen the duration"
     )
