@@ -79,7 +79,19 @@ REDUCTIONS = {
     "finite": "all",
 }
 _PAIRWISE = {"max": jnp.maximum, "min": jnp.minimum, "all": jnp.logical_and}
-_ALONG = {"max": jnp.max, "min": jnp.min, "all": jnp.all}
+
+
+def _propagating(reduction):
+    """A reduction along an axis that returns NaN where any entry is NaN, as the pairwise fold does
+    (``jnp.maximum``/``jnp.minimum``); XLA's CPU max of a long all-NaN constant can return −inf instead."""
+
+    def along(x, axis):
+        return jnp.where(jnp.any(jnp.isnan(x), axis=axis), jnp.nan, reduction(x, axis=axis))
+
+    return along
+
+
+_ALONG = {"max": _propagating(jnp.max), "min": _propagating(jnp.min), "all": jnp.all}
 
 
 def sample_metrics(

@@ -30,7 +30,7 @@ from jaxbeam.track import Track
 
 __all__ = ["Motion", "PathMotion", "SplineMotion", "beam_motion"]
 
-_GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(16)
 
 
 class Motion:
@@ -133,7 +133,7 @@ class SplineMotion(Motion):
     """A free C2 beam motion (x_M, y_M, φ)(t): a uniform B-spline in τ = t/T held as local polynomials.
 
     Build one with :meth:`from_controls` or :meth:`rest_to_rest`. Before ``knots[0]`` and after the end the beam
-    rests at the end poses. ``distance`` (K+1,) holds the arc length of M travelled at each knot (8-point
+    rests at the end poses. ``distance`` (K+1,) holds the arc length of M travelled at each knot (16-point
     Gauss–Legendre per piece), from which ``progress`` interpolates.
 
     Attributes:
@@ -205,7 +205,7 @@ class SplineMotion(Motion):
 
 
 def _distance(knots, coeffs, a, b):
-    """∫_a^b |v_M| dt by 8-point Gauss–Legendre (a, b in one piece, any shape)."""
+    """∫_a^b |v_M| dt by 16-point Gauss–Legendre (a, b in one piece, any shape; ~1e-6 where |v| varies sharply)."""
     half = (b - a) / 2
     nodes = a[..., None] + half[..., None] * (1.0 + jnp.asarray(_GL_X))
     _, twist = _piecewise.evaluate(knots, coeffs, nodes, 1)

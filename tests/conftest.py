@@ -18,3 +18,33 @@ hypothesis.settings.register_profile(
 )
 hypothesis.settings.register_profile("dev", max_examples=60, deadline=None)
 hypothesis.settings.load_profile("ci" if os.environ.get("CI") else "dev")
+
+
+# Shared scenarios, built once per session: every rollout compiles once per (track shape, n_steps), so tests that
+# can use the same course and step share one compilation.
+import pytest  # noqa: E402
+
+import jaxbeam as jb  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def course():
+    """The paper's default corner course and its default profile (peak 0.2 m/s)."""
+    track = jb.corner_track()
+    return track, jb.speed_profile(track, peak_speed=0.2)
+
+
+@pytest.fixture(scope="session")
+def paper_run(course):
+    """The default formation on the default course at dt = 0.01 s, and its emulation."""
+    track, profile = course
+    f = jb.Formation()
+    traj = jb.simulate(f, track, profile, dt=0.01)
+    return f, traj, jb.emulate(f, traj)
+
+
+@pytest.fixture(scope="session")
+def short_course():
+    """A short track (straight, a 69° left corner, straight) for cheap rollouts at dt = 0.05 s."""
+    track = jb.make_track([jb.Straight(0.5), jb.Corner(0.6, 1.2, 0.3), jb.Straight(0.3)])
+    return track, jb.speed_profile(track, 0.25, max_accel=0.2)

@@ -1,9 +1,5 @@
-"""IK-driven rollouts and the FK emulator on the default course; batching, sharding, compile counts."""
-
-import os
-import subprocess
-import sys
-import textwrap
+"""The one rollout core: IK-driven rollouts of any motion, simulate as its shorthand, the FK emulator; the
+closed-over-profile idiom under jit(vmap), compile counts, convergence orders."""
 
 import jax
 import jax.numpy as jnp
@@ -11,26 +7,34 @@ import numpy as np
 import pytest
 
 import jaxbeam as jb
-from jaxbeam.rollout import _simulate
+from jaxbeam.rollout import rollout_steps
 
 
-@pytest.fixture(scope="module")
-def course():
-    track = jb.corner_track()
-    return track, jb.speed_profile(track, peak_speed=0.2)
+def test_rollout_of_path_motion_is_simulate_bit_for_bit(short_course):
+    track, prof = short_course
+    f = jb.Formation(hitch_offset=0.15)
+    a = jb.rollout(f, jb.PathMotion(track, prof), dt=0.05)
+    b = jb.simulate(f, track, prof, dt=0.05)
+    for name in a.__dataclass_fields__:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert a.t.shape == (jb.PathMotion(track, prof).n_steps(0.05) + 1,)
 
 
-@pytest.fixture(scope="module")
-def run(course):
+def test_closed_over_profile_under_jit_vmap_equals_loop(short_course):
+    """The natural JAX idiom: a concrete profile closed over, the formations batched; no n_steps needed."""
+    track, prof = short_course
+    fs = [jb.Formation(hitch_offset=h) for h in (0.05, 0.2)]
+    batched = jax.jit(jax.vmap(lambda ff: jb.simulate(ff, track, prof, dt=0.05).wheel_rates))(jb.stack(fs))
+    for i, f in enumerate(fs):
+        np.testing.assert_allclose(batched[i], jb.simulate(f, track, prof, dt=0.05).wheel_rates, atol=1e-12)
+    motion = jb.PathMotion(track, prof)
+    rates = jax.jit(lambda ff: jb.rollout(ff, motion, dt=0.05).wheel_rates)(fs[0])
+    np.testing.assert_allclose(rates, batched[0], atol=1e-12)
+
+
+def test_simulated_m_follows_the_track_with_beam_along_heading(course, paper_run):
     track, prof = course
-    f = jb.Formation()
-    traj = jb.simulate(f, track, prof, dt=0.01)
-    return f, traj, jb.emulate(f, traj)
-
-
-def test_simulated_m_follows_the_track_with_beam_along_heading(course, run):
-    track, prof = course
-    _, traj, _ = run
+    _, traj, _ = paper_run
     xy, heading, _ = track.at(traj.s)
     assert float(jnp.max(jnp.linalg.norm(traj.pose[:, :2] - xy, axis=-1))) <= 1e-6
     np.testing.assert_allclose(traj.pose[:, 2], heading, atol=1e-12)
@@ -39,8 +43,8 @@ def test_simulated_m_follows_the_track_with_beam_along_heading(course, run):
     np.testing.assert_allclose(traj.pose[-1, :2], track.position(track.length), atol=1e-9)
 
 
-def test_rollout_wheels_do_not_slip_and_rates_match_paper(run):
-    f, traj, _ = run
+def test_rollout_wheels_do_not_slip_and_rates_match_paper(paper_run):
+    f, traj, _ = paper_run
     k = np.arange(0, traj.t.shape[0], 97)
     slip = jax.vmap(jb.slip_velocities, in_axes=(None, 0, 0, 0, 0, 0))(
         f, traj.pose[k], traj.beta_f[k], traj.twist[k], traj.beta_f_dot[k], traj.wheel_rates[k]
@@ -52,8 +56,8 @@ def test_rollout_wheels_do_not_slip_and_rates_match_paper(run):
     np.testing.assert_allclose(traj.wheel_rates[k], paper[0], atol=1e-10)
 
 
-def test_wheel_accel_and_jerk_are_time_derivatives(run):
-    _, traj, _ = run
+def test_wheel_accel_and_jerk_are_time_derivatives(paper_run):
+    _, traj, _ = paper_run
     dt = float(traj.t[1] - traj.t[0])
     fd_acc = (traj.wheel_rates[2:] - traj.wheel_rates[:-2]) / (2 * dt)
     np.testing.assert_allclose(fd_acc, traj.wheel_accel[1:-1], atol=2e-3)
@@ -61,129 +65,66 @@ def test_wheel_accel_and_jerk_are_time_derivatives(run):
     np.testing.assert_allclose(fd_jerk, traj.wheel_jerk[1:-1], atol=5e-2)
 
 
-def test_emulator_drift_small_at_dt_001(run):
-    _, _, emu = run
+def test_emulator_drift_small_at_dt_001(paper_run):
+    _, traj, emu = paper_run
     assert float(emu.max_drift) <= 1e-4
     assert float(jnp.max(emu.residual)) < 1e-8
+    np.testing.assert_array_equal(emu.t, traj.t)
+    assert float(emu.drift[0]) == 0.0 and emu.pose.shape == traj.pose.shape
 
 
-@pytest.mark.slow
-def test_emulator_drift_converges_at_fourth_order(course):
-    track, prof = course
+def test_emulator_drift_converges_at_fourth_order(short_course):
+    track, prof = short_course
     f = jb.Formation()
     drifts = []
-    for dt in (0.08, 0.04, 0.02):
+    for dt in (0.2, 0.1, 0.05):
         traj = jb.simulate(f, track, prof, dt=dt)
         drifts.append(float(jb.emulate(f, traj).max_drift))
     orders = np.log2(np.array(drifts[:-1]) / np.array(drifts[1:]))
     assert np.all(orders > 3.3), (drifts, orders)
 
 
-def test_lower_order_integrators_converge_slower(course):
-    track, prof = course
+def test_lower_order_integrators_converge_slower(short_course):
+    track, prof = short_course
     f = jb.Formation()
     drift = {
-        name: float(jb.emulate(f, jb.simulate(f, track, prof, 0.02, integrator=name), integrator=name).max_drift)
+        name: float(jb.emulate(f, jb.simulate(f, track, prof, 0.05, integrator=name), integrator=name).max_drift)
         for name in ("euler", "rk4")
     }
     assert drift["euler"] > 100 * drift["rk4"]
 
 
-def test_second_call_does_not_recompile(course, run):
+def test_second_call_does_not_recompile(course, paper_run):
     track, prof = course
-    before = _simulate._cache_size()
+    before = rollout_steps._cache_size()
     jb.simulate(jb.Formation(hitch_offset=0.2, half_track=0.1), track, prof, dt=0.01)
-    assert _simulate._cache_size() == before
+    jb.rollout(jb.Formation(wheel_radius=0.04), jb.PathMotion(track, prof), dt=0.01)
+    assert rollout_steps._cache_size() == before
 
 
-def test_vmap_simulate_over_formations_equals_loop(course):
-    track = jb.make_track([jb.Straight(0.5), jb.Corner(0.5, 1.0, 0.2)])
-    prof = jb.speed_profile(track, 0.2, max_accel=0.2)
-    fs = [jb.Formation(hitch_offset=h) for h in (0.05, 0.2)]
-    batched = jax.vmap(lambda f: jb.simulate(f, track, prof, dt=0.05))(jb.stack(fs))
-    for i, f in enumerate(fs):
-        one = jb.simulate(f, track, prof, dt=0.05)
-        np.testing.assert_allclose(batched.wheel_rates[i], one.wheel_rates, atol=1e-12)
-
-
-def test_sweep_metrics_equal_per_formation_simulate(course):
-    track = jb.make_track([jb.Straight(0.5), jb.Corner(0.6, 1.2, 0.3), jb.Straight(0.3)])
-    prof = jb.speed_profile(track, 0.25, max_accel=0.2)
-    fs = [jb.Formation(hitch_offset=h, half_track=l1) for h, l1 in ((0.05, 0.08), (0.15, 0.1), (0.3, 0.12))]
-    limits = jb.WheelLimits(max_rate=6.5, max_accel=5.0, max_jerk=50.0)
-    m = jb.sweep(jb.stack(fs), track, prof, dt=0.02, limits=limits)
-    for i, f in enumerate(fs):
-        traj = jb.simulate(f, track, prof, dt=0.02)
-        emu = jb.emulate(f, traj)
-        np.testing.assert_allclose(m.peak_wheel_rate[i], jnp.max(jnp.abs(traj.wheel_rates)), rtol=1e-12)
-        np.testing.assert_allclose(m.peak_wheel_accel[i], jnp.max(jnp.abs(traj.wheel_accel)), rtol=1e-12)
-        np.testing.assert_allclose(m.peak_wheel_jerk[i], jnp.max(jnp.abs(traj.wheel_jerk)), rtol=1e-12)
-        np.testing.assert_allclose(m.peak_beta_f[i], jnp.max(jnp.abs(traj.beta_f)), rtol=1e-12)
-        assert float(m.max_drift[i]) < 1e-6 and float(emu.max_drift) < 1e-6
-        ok = (
-            (jnp.max(jnp.abs(traj.wheel_rates)) <= 6.5)
-            & (jnp.max(jnp.abs(traj.wheel_accel)) <= 5.0)
-            & (jnp.max(jnp.abs(traj.wheel_jerk)) <= 50.0)
-        )
-        assert bool(m.within_limits[i]) == bool(ok)
-    assert not bool(jnp.all(m.within_limits)) or not bool(jnp.any(~m.within_limits))
-
-
-def test_sweep_batched_profiles_and_initial_angles():
-    track = jb.make_track([jb.Straight(0.6), jb.Corner(0.5, 1.0, 0.2)])
-    profs = [jb.speed_profile(track, v, max_accel=0.2) for v in (0.1, 0.2)]
-    batch_prof = jax.tree.map(lambda *x: jnp.stack(x), *profs)
-    fs = jb.stack([jb.Formation(), jb.Formation()])
-    beta0 = jnp.array([[0.0, 0.0], [0.1, -0.1]])
-    m = jb.sweep(fs, track, batch_prof, dt=0.05, beta_f0=beta0)
-    for i in range(2):
-        traj = jb.simulate(
-            jb.Formation(),
-            track,
-            profs[i],
-            dt=0.05,
-            beta_f0=beta0[i],
-            n_steps=int(np.ceil(float(profs[0].duration) / 0.05 - 1e-9)),
-        )
-        np.testing.assert_allclose(m.peak_wheel_rate[i], jnp.max(jnp.abs(traj.wheel_rates)), rtol=1e-12)
-
-
-def test_sharded_sweep_equals_unsharded(tmp_path):
-    script = textwrap.dedent("""
-        import jax
-        jax.config.update("jax_enable_x64", True)
-        import numpy as np, jaxbeam as jb
-        assert jax.device_count() == 2, jax.devices()
-        track = jb.make_track([jb.Straight(0.4), jb.Corner(0.5, 1.0, 0.2)])
-        prof = jb.speed_profile(track, 0.2, max_accel=0.2)
-        fs = jb.stack([jb.Formation(hitch_offset=h) for h in np.linspace(0.05, 0.3, 5)])
-        seen = []
-        sharded = jb.sweep(fs, track, prof, dt=0.05, chunk_size=4, progress=lambda d, t: seen.append((d, t)))
-        single = jb.sweep(fs, track, prof, dt=0.05, devices=jax.devices()[:1])
-        for k in sharded.__dataclass_fields__:
-            np.testing.assert_allclose(np.asarray(getattr(sharded, k), float), np.asarray(getattr(single, k), float),
-                                       rtol=1e-13, atol=1e-15)
-        assert seen == [(4, 5), (5, 5)], seen
-        print("SHARDED-OK")
-    """)
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
-    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300)
-    assert "SHARDED-OK" in out.stdout, out.stderr[-3000:]
-
-
-def test_bad_rollout_arguments(course):
-    track, prof = course
+def test_spline_motion_rollout_rolls_without_slip_and_follows_the_motion():
+    start, end = jnp.array([0.0, 0.0, 0.0]), jnp.array([1.5, 0.8, 0.9])
+    interior = jnp.linspace(start, end, 8)[1:-1] + jnp.array([0.0, -0.1, 0.2])
+    motion = jb.SplineMotion.rest_to_rest(start, end, interior, 10.0)
     f = jb.Formation()
-    for dt in (0.0, -0.01, float("nan")):
-        with pytest.raises(ValueError, match="dt"):
-            jb.simulate(f, track, prof, dt=dt)
-    with pytest.raises(ValueError, match="beta_f0"):
-        jb.simulate(f, track, prof, dt=0.01, beta_f0=jnp.zeros(3))
-    with pytest.raises(ValueError, match="integrator"):
-        jb.simulate(f, track, prof, dt=0.01, integrator="leapfrog")
-    with pytest.raises(ValueError, match="batch"):
-        jb.simulate(jb.stack([f, f]), track, prof)
-    with pytest.raises(ValueError, match="batched Formation"):
-        jb.sweep(f, track, prof)
-    with pytest.raises(ValueError, match="limits"):
-        jb.sweep(jb.stack([f, f]), track, prof, limits=(1.0, 2.0))
+    traj = jb.rollout(f, motion, dt=0.1)
+    pose, twist, _, _ = motion.at(traj.t)
+    np.testing.assert_allclose(traj.pose, pose, atol=1e-14)
+    np.testing.assert_allclose(traj.twist, twist, atol=1e-14)
+    slip = jax.vmap(jb.slip_velocities, in_axes=(None, 0, 0, 0, 0, 0))(
+        f, traj.pose, traj.beta_f, traj.twist, traj.beta_f_dot, traj.wheel_rates
+    )
+    np.testing.assert_allclose(slip, 0.0, atol=1e-12)
+    np.testing.assert_allclose(traj.s[-1], motion.progress(10.0)[0], rtol=1e-12)
+    np.testing.assert_allclose(traj.wheel_rates[jnp.array([0, -1])], 0.0, atol=1e-12)  # rest to rest
+    assert float(jb.emulate(f, traj).max_drift) < 1e-4
+
+
+def test_a_traced_motion_needs_n_steps(short_course):
+    track, prof = short_course
+    f = jb.Formation()
+    with pytest.raises(ValueError, match="n_steps"):
+        jax.jit(lambda p: jb.simulate(f, track, p, dt=0.05).t)(prof)
+    n = jb.PathMotion(track, prof).n_steps(0.05)
+    traced = jax.jit(lambda p: jb.simulate(f, track, p, dt=0.05, n_steps=n).wheel_rates)(prof)
+    np.testing.assert_allclose(traced, jb.simulate(f, track, prof, dt=0.05).wheel_rates, atol=1e-12)

@@ -1,0 +1,100 @@
+"""Beam motions: PathMotion against the track and profile, SplineMotion against scipy's B-splines; derivatives
+by AD against finite differences; durations read without staging; rest to rest and C2."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.test_util import check_grads
+from scipy.integrate import quad
+from scipy.interpolate import BSpline
+
+import jaxbeam as jb
+from jaxbeam import _spline
+
+
+@pytest.fixture(scope="module")
+def spline():
+    rng = np.random.default_rng(4)
+    start, end = np.array([0.0, 0.0, 0.1]), np.array([2.0, 1.0, 1.2])
+    interior = np.linspace(start, end, 9)[1:-1] + rng.normal(scale=0.2, size=(7, 3))
+    return jb.SplineMotion.rest_to_rest(start, end, interior, 6.0), start, end, interior
+
+
+def test_path_motion_follows_track_and_profile(course):
+    track, profile = course
+    m = jb.PathMotion(track, profile)
+    t = jnp.linspace(0.0, m.duration, 57)
+    pose, twist, accel, jerk = m.at(t)
+    s, v, a = profile.at(t)
+    xy, psi, kappa = track.at(s)
+    np.testing.assert_allclose(pose, jnp.concatenate([xy, psi[:, None]], 1), atol=1e-14)
+    np.testing.assert_allclose(twist, jnp.stack([jnp.cos(psi) * v, jnp.sin(psi) * v, kappa * v], 1), atol=1e-14)
+    # the higher derivatives are those of the twist (finite differences as the independent reference)
+    h = 1e-4
+    for k, higher in ((1, accel), (2, jerk)):
+        fd = (m.at(t + h)[k] - m.at(t - h)[k]) / (2 * h)
+        np.testing.assert_allclose(higher[1:-1], fd[1:-1], atol=1e-6)
+    np.testing.assert_allclose(m.progress(t)[0], s, atol=0)
+    assert isinstance(m.duration, float) and m.duration == float(profile.knots[-1])
+    assert m.n_steps(0.01) == int(np.ceil(m.duration / 0.01 - 1e-9))
+
+
+def test_duration_is_read_without_staging_under_jit(course):
+    track, profile = course
+    m = jb.PathMotion(track, profile)
+
+    @jax.jit
+    def steps():
+        assert isinstance(m.duration, float)  # closed over: concrete, even while tracing
+        return jnp.asarray(m.n_steps(0.5))
+
+    assert int(steps()) == m.n_steps(0.5)
+    with pytest.raises(ValueError, match="traced.*n_steps"):
+        jax.jit(lambda p: jb.PathMotion(track, p).duration)(profile)
+
+
+def test_spline_motion_equals_scipy_bspline(spline):
+    motion, start, end, interior = spline
+    controls = np.concatenate([np.tile(start, (4, 1)), interior, np.tile(end, (4, 1))])
+    spans = controls.shape[0] - 4
+    reference = BSpline(_spline.knots(spans, 4), controls, 4)
+    t = np.linspace(0.0, 6.0, 101)
+    got = motion.at(jnp.asarray(t))
+    for order, value in enumerate(got):
+        expected = reference.derivative(order)(t / 6.0) / 6.0**order if order else reference(t / 6.0)
+        np.testing.assert_allclose(value, expected, rtol=1e-10, atol=1e-10)
+
+
+def test_spline_motion_rests_before_and_after_and_is_c2(spline):
+    motion, start, end, _ = spline
+    pose, twist, accel, jerk = motion.at(jnp.array([-1.0, 0.0, 6.0, 7.5]))
+    np.testing.assert_allclose(pose, [start, start, end, end], atol=1e-12)
+    for x in (twist, accel, jerk):
+        np.testing.assert_allclose(x, 0.0, atol=1e-10)
+    knots = motion.knots[1:-1]
+    for order in (0, 1, 2):  # velocity, acceleration and jerk continuous across the joins: velocity C2
+        left, right = motion.at(knots - 1e-9)[order + 1], motion.at(knots + 1e-9)[order + 1]
+        np.testing.assert_allclose(left, right, atol=1e-5)
+    pt = motion.pose_twist(jnp.asarray(2.3))
+    np.testing.assert_allclose(jax.jacfwd(lambda t: motion.pose_twist(t)[0])(2.3), pt[1], atol=1e-12)
+
+
+def test_spline_progress_is_arc_length(spline):
+    motion = spline[0]
+    speed_at = jax.jit(motion.speed)
+    for t in (0.7, 2.5, 6.0):
+        s, speed = motion.progress(jnp.asarray(t))
+        reference = quad(lambda x: float(speed_at(x)), 0.0, t, limit=200)[0]
+        assert float(s) == pytest.approx(reference, rel=1e-6)
+        assert float(speed) == pytest.approx(float(jnp.linalg.norm(motion.pose_twist(t)[1][:2])))
+    assert motion.duration == 6.0
+
+
+def test_spline_motion_is_differentiable_in_its_controls(spline):
+    _, start, end, interior = spline
+
+    def pose_at(interior, duration):
+        return jb.SplineMotion.rest_to_rest(start, end, interior, duration).at(jnp.asarray(2.1))[1]
+
+    check_grads(jax.jit(pose_at), (jnp.asarray(interior), 6.0), order=2, modes=("fwd", "rev"), eps=1e-5)
