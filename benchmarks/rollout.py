@@ -42,7 +42,7 @@ fs = jb.Formation(beam_length=np.ones(b), half_track=np.full(b, 0.091), hitch_of
                   wheel_radius=np.full(b, 0.05), attach=np.tile([0.5, -0.5], (b, 1)))
 beta0 = jnp.zeros((b, 2), fs.beam_length.dtype)
 dt = jnp.asarray(0.01, fs.beam_length.dtype)
-compiled = _sweep_batch.lower(fs, track, prof, beta0, dt, limits=None, n_steps=steps, integrator=RK4(),
+compiled = _sweep_batch.lower(fs, track, prof, beta0, dt, None, n_steps=steps, integrator=RK4(),
                               jerk=False, profile_batched=False).compile()
 mem = compiled.memory_analysis()
 base = rss_mb()

@@ -224,25 +224,25 @@ def cmd_optimize(args) -> int:
     out = ensure_dir(args.out)
     sc = _scenario(args)
     limits = jb.WheelLimits(args.max_rate, args.max_accel, args.max_jerk)
-    stages = []
+    total = len(optimize.STAGES) + 1
 
-    def progress(message):
-        stages.append(message)
+    def progress(done, _):
         if not args.quiet:
-            print(f"[{len(stages)}/4] {message}", file=sys.stderr, flush=True)
+            print(f"[{done}/{total}] done: {optimize.STAGES[done - 1]}", file=sys.stderr, flush=True)
 
     res = optimize.time_optimal(
-        sc.formation, sc.track, limits, backend=args.backend, intervals=args.intervals, progress=progress
+        sc.formation, sc.track, limits, backend=args.backend, spans=args.spans, progress=progress
     )
-    progress("re-simulating the optimal profile 10x finer")
-    traj = jb.simulate(sc.formation, sc.track, res.profile, dt=float(res.duration) / (30 * args.intervals))
+    traj = jb.simulate(sc.formation, sc.track, res.profile, dt=float(res.duration) / (30 * args.spans))
+    if not args.quiet:
+        print(f"[{total}/{total}] done: re-simulated the optimal profile 10x finer", file=sys.stderr, flush=True)
     paths = plot.optimisation_figures(traj, limits, out)
     summary = {
         "backend": args.backend,
-        "status": res.status,
+        "status": str(res.status),
         "message": res.message,
         "duration_s": float(res.duration),
-        "intervals": args.intervals,
+        "spans": args.spans,
         "iterations": int(res.iterations),
         "limits": {"max_rate": limits.max_rate, "max_accel": limits.max_accel, "max_jerk": limits.max_jerk},
         "peak_wheel_rate_rad_s": float(jnp.max(jnp.abs(traj.wheel_rates))),
@@ -283,7 +283,7 @@ def _parser() -> argparse.ArgumentParser:
     op.add_argument("--max-accel", type=float, required=True, help="wheel-acceleration limit, rad/s²")
     op.add_argument("--max-jerk", type=float, help="optional wheel-jerk limit, rad/s³")
     op.add_argument("--backend", choices=("casadi", "optax"), default="casadi")
-    op.add_argument("--intervals", type=int, default=200, help="spline spans of the optimisation grid")
+    op.add_argument("--spans", "--intervals", dest="spans", type=int, default=200, help="spline spans (default 200)")
     op.add_argument("--quiet", action="store_true", help="no progress display")
     op.set_defaults(func=cmd_optimize)
     return parser
