@@ -170,7 +170,7 @@ class _JaxCallback(ca.Callback):
         return ca.Sparsity.dense(self.rows, self.cols)
 
     def eval(self, arg):
-        return [np.asarray(self.fn(jnp.asarray(np.asarray(arg[0]).ravel())), float)]
+        return [np.asarray(self.fn(np.asarray(arg[0]).ravel()), float)]
 
     def has_jacobian(self):
         return self.jac is not None
@@ -180,21 +180,43 @@ class _JaxCallback(ca.Callback):
         return ca.Function(name, [x, out], [self.jac(x)], inames, onames)
 
 
+class _LastPoint:
+    """Memoises a jitted function of the flat variables at the last point asked for."""
+
+    def __init__(self, fn):
+        self.fn, self.key, self.value = fn, None, None
+
+    def __call__(self, x):
+        x = np.asarray(x, float).ravel()
+        if self.key is None or not np.array_equal(self.key, x):
+            self.key, self.value = x.copy(), self.fn(jnp.asarray(x))
+        return self.value
+
+
 def _solve_casadi(problem, free0, options):
     """IPOPT with the wheel limits as hard constraints; the JAX rollout enters through CasADi callbacks that
     evaluate it and its Jacobian (forward-mode AD, one JVP per coefficient), with a limited-memory Hessian."""
     shape, n = free0.shape, free0.size
 
-    def flat(fn):
-        return jax.jit(lambda z: fn(z.reshape(shape)))
+    def objective(x):
+        return problem.parts(x.reshape(shape))[0]
 
-    f = flat(lambda x: problem.parts(x)[0][None])
-    g = flat(lambda x: problem.parts(x)[1])
-    df = flat(lambda x: jax.grad(lambda y: problem.parts(y)[0])(x).reshape(1, -1))
-    dg = flat(lambda x: jax.jacfwd(lambda y: problem.parts(y)[1])(x).reshape(-1, n))
-    m = int(g(jnp.asarray(free0).ravel()).shape[0])
-    jac_f, jac_g = _JaxCallback("df", n, 1, n, df), _JaxCallback("dg", n, m, n, dg)
-    callbacks = [jac_f, jac_g, _JaxCallback("f", n, 1, 1, f, jac_f), _JaxCallback("g", n, m, 1, g, jac_g)]
+    def rows(x):
+        g = problem.parts(x.reshape(shape))[1]
+        return g, g
+
+    # two compilations, each giving a value with its derivative; IPOPT asks for both at the same points
+    f_df = _LastPoint(jax.jit(jax.value_and_grad(objective)))
+    dg_g = _LastPoint(jax.jit(jax.jacfwd(rows, has_aux=True)))
+    m = int(dg_g(np.asarray(free0).ravel())[1].shape[0])
+    jac_f = _JaxCallback("df", n, 1, n, lambda x: f_df(x)[1].reshape(1, -1))
+    jac_g = _JaxCallback("dg", n, m, n, lambda x: dg_g(x)[0])
+    callbacks = [
+        jac_f,
+        jac_g,
+        _JaxCallback("f", n, 1, 1, lambda x: f_df(x)[0][None], jac_f),
+        _JaxCallback("g", n, m, 1, lambda x: dg_g(x)[1], jac_g),
+    ]
     x = ca.MX.sym("x", n)
     ipopt = {
         "hessian_approximation": "limited-memory",
