@@ -32,7 +32,9 @@ def test_sweep_equals_simulate_emulate_assess_per_formation(short_course, batch)
         expected = jb.assess(f, traj, jb.emulate(f, traj), limits=LIMITS).metrics
         for name in expected.__dataclass_fields__:
             np.testing.assert_allclose(
-                np.asarray(getattr(m, name)[i], float), np.asarray(getattr(expected, name), float), rtol=1e-9,
+                np.asarray(getattr(m, name)[i], float),
+                np.asarray(getattr(expected, name), float),
+                rtol=1e-9,
                 err_msg=name,
             )
     assert np.asarray(m.within_limits).tolist().count(True) not in (0, 3)  # the limits split this batch
