@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxbeam import _checks
-from jaxbeam.dh import _robot_chain, apply, contact_points, contact_vector
+from jaxbeam.dh import apply, contact_points, contact_vector, robot_chain
 from jaxbeam.formation import Formation
 
 __all__ = ["VelocityBasis", "constraint_matrix", "contact_rates", "slip_velocities", "velocity_basis"]
@@ -45,7 +45,7 @@ def contact_rates(formation: Formation, pose, beta_f):
 
     def chain(pose, beta_f, wheel_angles):
         p = contact_vector(alpha, formation.wheel_radius)
-        for t in reversed(_robot_chain(formation, pose, beta_f, wheel_angles)):
+        for t in reversed(robot_chain(formation, pose, beta_f, wheel_angles)):
             p = apply(t, p)
         return tuple(jnp.broadcast_to(e, (n, 2)) for e in p[:2])
 

@@ -130,7 +130,7 @@ def contact_vector(alpha, wheel_radius) -> tuple:
     return (-wheel_radius * jnp.cos(alpha), wheel_radius * jnp.sin(alpha), 0.0, 1.0)
 
 
-def _robot_chain(formation: Formation, pose, beta_f, wheel_angles):
+def robot_chain(formation: Formation, pose, beta_f, wheel_angles):
     """The four transforms of eqs 9–12, with entries broadcasting over (robot, wheel) = (n, 2)."""
     l1 = formation.half_track
     lateral = jnp.stack([-l1, l1])  # column 0 = wheel B at −l1, column 1 = wheel C at +l1
@@ -153,7 +153,7 @@ def wheel_frames(formation: Formation, pose, beta_f, wheel_angles) -> jax.Array:
     Returns:
         Array (n, 2, 4, 4) of wheel-centre frames in the world.
     """
-    return as_matrix(reduce(compose, _robot_chain(formation, pose, beta_f, wheel_angles)))
+    return as_matrix(reduce(compose, robot_chain(formation, pose, beta_f, wheel_angles)))
 
 
 def contact_points(formation: Formation, pose, beta_f, wheel_angles, material_angles=None) -> jax.Array:
@@ -170,7 +170,7 @@ def contact_points(formation: Formation, pose, beta_f, wheel_angles, material_an
     if material_angles is None:
         material_angles = wheel_angles
     p = contact_vector(material_angles, formation.wheel_radius)
-    for t in reversed(_robot_chain(formation, pose, beta_f, wheel_angles)):
+    for t in reversed(robot_chain(formation, pose, beta_f, wheel_angles)):
         p = apply(t, p)
     shape = (formation.n_robots, 2)
     return jnp.stack([jnp.broadcast_to(jnp.asarray(e), shape) for e in p[:3]], -1)
