@@ -19,6 +19,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy.integrate import cumulative_trapezoid
 
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.integrators import resolve
@@ -127,8 +128,6 @@ def toppra_lower_bound(table: PathTable, limits, *, grid: int = 500) -> float:
         import toppra.constraint as constraint
     except ImportError as err:  # pragma: no cover - toppra is a test/benchmark dependency
         raise ImportError("toppra_lower_bound needs toppra: pip install 'jaxbeam[test]'") from err
-    from scipy.integrate import cumulative_trapezoid
-
     ss = np.asarray(table.s, float)
     g = np.asarray(table.g, float).reshape(ss.size, -1)
     path = ta.SplineInterpolator(ss, cumulative_trapezoid(g, ss, axis=0, initial=0))
