@@ -1,4 +1,4 @@
-"""The code, tests, benchmarks and notebooks pass ruff (configured in pyproject.toml)."""
+"""The code, tests, benchmarks, notebooks and scripts pass ruff (configured in pyproject.toml)."""
 
 import pathlib
 import shutil
@@ -17,7 +17,7 @@ ROOT = pathlib.Path(__file__).parent.parent
 )
 def test_ruff_check():
     out = subprocess.run(
-        [sys.executable, "-m", "ruff", "check", "jaxbeam", "tests", "benchmarks", "notebooks"],
+        [sys.executable, "-m", "ruff", "check", "jaxbeam", "tests", "benchmarks", "notebooks", "scripts"],
         cwd=ROOT,
         capture_output=True,
         text=True,
