@@ -1,5 +1,8 @@
 """jax.grad exactly at the singular or degenerate configurations the model meets stays finite."""
 
+import dataclasses
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -28,21 +31,25 @@ def test_kinematics_gradients_at_multiples_of_pi_and_aligned_robots(phi, beta):
 
 
 def test_rollout_gradients_on_straights_and_at_zero_speed():
-    track = jb.make_track([jb.Straight(0.6), jb.Corner(0.5, 0.8, 0.2), jb.Straight(0.3)])  # kappa = 0 pieces
+    """One jitted reverse-mode gradient through the rollout and the emulator, from the geometry and a world
+    translation: wheel rates on straight pieces (κ = 0) and wheel rates and accelerations at zero speed (t = 0), the
+    emulator's drift exactly 0 and its FK residual exactly 0 at t = 0 (a norm and a sqrt at 0: a plain
+    jnp.linalg.norm or jnp.sqrt there turns this red). Euler steps and a short course keep the program small; the
+    singular places are the same for every integrator."""
+    track = jb.make_track([jb.Straight(0.2), jb.Corner(0.3, 0.8, 0.2), jb.Straight(0.2)])  # kappa = 0 pieces
     prof = jb.speed_profile(track, 0.2, max_accel=0.2)
 
-    def peak(l3, l1):
+    @jax.jit
+    @partial(jax.grad, argnums=(0, 1, 2))
+    def loss(l3, l1, shift):
         f = jb.Formation(hitch_offset=l3, half_track=l1)
-        traj = jb.simulate(f, track, prof, dt=0.1)
-        return jnp.max(jnp.abs(traj.wheel_rates)) + jnp.sum(traj.wheel_rates[0]) + jnp.sum(traj.wheel_accel[0])
+        traj = jb.simulate(f, track, prof, dt=0.2, integrator="euler")
+        peak = jnp.max(jnp.abs(traj.wheel_rates)) + jnp.sum(traj.wheel_rates[0]) + jnp.sum(traj.wheel_accel[0])
+        moved = dataclasses.replace(traj, pose=traj.pose.at[:, :2].add(shift))  # the drift is translation invariant
+        emu = jb.emulate(f, moved, integrator="euler")
+        return peak + emu.drift[0] + emu.residual[0]  # a sum is finite iff every term is
 
-    assert _finite(jax.grad(peak, argnums=(0, 1))(0.1, 0.09))
-
-    def drift(l3):
-        f = jb.Formation(hitch_offset=l3)
-        return jb.emulate(f, jb.simulate(f, track, prof, dt=0.1)).drift[0]  # exactly 0 at t = 0
-
-    assert _finite(jax.grad(drift)(0.1))
+    assert _finite(loss(0.1, 0.09, jnp.zeros(2)))
 
 
 def test_profile_and_track_gradients_at_rest_and_joins():
@@ -57,5 +64,5 @@ def test_profile_and_track_gradients_at_rest_and_joins():
 
 def test_duration_gradient_is_finite():
     track = jb.make_track([jb.Straight(0.6), jb.Corner(0.5, 1.0, 0.2)])
-    res = jb.optimize.time_optimal(jb.Formation(), track, jb.WheelLimits(8.0, 12.0), intervals=40)
+    res = jb.optimize.time_optimal(jb.Formation(), track, jb.WheelLimits(8.0, 12.0), spans=40)
     assert _finite(jb.optimize.duration_gradient(res))
