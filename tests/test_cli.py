@@ -128,10 +128,14 @@ def test_unwritable_output_and_missing_config(tmp_path, capsys):
     assert "range" in capsys.readouterr().err
 
 
-def test_console_script_help_and_error_without_traceback(tmp_path):
-    for cmd in ([], ["simulate"], ["sweep"], ["optimize"]):
-        out = subprocess.run([sys.executable, "-m", "jaxbeam.cli", *cmd, "--help"], capture_output=True, text=True)
-        assert out.returncode == 0 and "usage" in out.stdout
+def test_console_script_help_and_error_without_traceback(tmp_path, capsys):
+    for cmd in (["simulate"], ["sweep"], ["optimize"]):  # in process: each subcommand's help
+        with pytest.raises(SystemExit) as done:
+            main([*cmd, "--help"])
+        assert done.value.code == 0 and f"usage: jaxbeam {cmd[0]}" in capsys.readouterr().out
+    # as a user runs it (a fresh interpreter each: ~2 s of imports, so only the top-level help and one mistake)
+    out = subprocess.run([sys.executable, "-m", "jaxbeam.cli", "--help"], capture_output=True, text=True)
+    assert out.returncode == 0 and "usage" in out.stdout
     bad = subprocess.run(
         [sys.executable, "-m", "jaxbeam.cli", "simulate", "--dt", "-1", "--out", str(tmp_path)],
         capture_output=True,

@@ -12,6 +12,8 @@ from tests.helpers import fk, ik
 angles = st.one_of(st.floats(-3.1, 3.1), st.sampled_from([0.0, np.pi / 2, -np.pi / 2, np.pi, 1e-9, -1e-9]))
 junction = st.one_of(st.floats(-1.3, 1.3), st.sampled_from([0.0, 1e-9]))
 rate = st.floats(-1.0, 1.0)
+slip = jax.jit(jb.slip_velocities)  # jitted once: eager calls dispatch (and first compile) every primitive
+batched_ik = jax.jit(jax.vmap(jb.inverse_kinematics, in_axes=(0, None, None, None)))
 
 
 @st.composite
@@ -62,19 +64,16 @@ def test_fk_of_ik_is_identity_and_wheels_do_not_slip(scene):
     f, pose, beta_f, twist = scene
     w, bd = ik(f, pose, beta_f, twist)
     assert np.all(np.isfinite(w)) and np.all(np.isfinite(bd))
-    slip = jb.slip_velocities(f, pose, beta_f, twist, bd, w)
-    np.testing.assert_allclose(slip, 0.0, atol=1e-10)
+    np.testing.assert_allclose(slip(f, pose, beta_f, twist, bd, w), 0.0, atol=1e-10)
     tw, bd2, res = fk(f, pose, beta_f, w)
     np.testing.assert_allclose(tw, twist, atol=1e-9)
     np.testing.assert_allclose(bd2, bd, atol=1e-8 * (1 + np.max(np.abs(bd))))
     assert 0 <= res < 1e-9
 
 
-@given(scenes())
-def test_rigidity_hitch_distances_stay_constant(scene):
-    """d/dt |H_i − H_k|² = 0 along the motion the IK commands (robots' hitches move with the beam)."""
-    f, pose, beta_f, twist = scene
-    w, bd = ik(f, pose, beta_f, twist)
+@jax.jit
+def _hitch_motion(f, pose, beta_f, twist, beta_f_dot):
+    """Hitch points H (n, 2) and their velocities along (twist, β̇_f), by JVP (jitted: one compile per n)."""
 
     def hitches(pose, beta_f, alpha):
         # hitch H_i = axle centre A_i + l3 · heading, with A_i the midpoint of the two contact points
@@ -82,7 +81,16 @@ def test_rigidity_hitch_distances_stay_constant(scene):
         heading = pose[2] + beta_f
         return p.mean(1) + f.hitch_offset * jnp.stack([jnp.cos(heading), jnp.sin(heading)], -1)
 
-    h, hdot = jax.jvp(hitches, (pose, beta_f, jnp.zeros((f.n_robots, 2))), (twist, bd, jnp.zeros_like(w)))
+    alpha = jnp.zeros((f.n_robots, 2))
+    return jax.jvp(hitches, (pose, beta_f, alpha), (twist, beta_f_dot, jnp.zeros_like(alpha)))
+
+
+@given(scenes())
+def test_rigidity_hitch_distances_stay_constant(scene):
+    """d/dt |H_i − H_k|² = 0 along the motion the IK commands (robots' hitches move with the beam)."""
+    f, pose, beta_f, twist = scene
+    _, bd = ik(f, pose, beta_f, twist)
+    h, hdot = _hitch_motion(f, pose, beta_f, twist, bd)
     d = h[:, None, :] - h[None, :, :]
     ddot = hdot[:, None, :] - hdot[None, :, :]
     np.testing.assert_allclose(jnp.sum(d * ddot, -1), 0.0, atol=1e-9)
@@ -93,7 +101,7 @@ def test_vmap_over_formations_equals_loop(fs, scene):
     _, pose, _, twist = scene
     beta_f = jnp.array([0.1, -0.2, 0.3])
     batch = jb.stack(fs)
-    wb, bdb = jax.vmap(jb.inverse_kinematics, in_axes=(0, None, None, None))(batch, pose, beta_f, twist)
+    wb, bdb = batched_ik(batch, pose, beta_f, twist)
     for i, f in enumerate(fs):
         w, bd = ik(f, pose, beta_f, twist)
         np.testing.assert_allclose(wb[i], w, rtol=1e-12, atol=1e-12)
