@@ -1,0 +1,223 @@
+"""The wheel-limit chain rule of a speed profile on a path table, the normalised limit rows, the exact
+time-scaling and the dense re-check; shared by both backends of :mod:`jaxbeam.optimize` and their starts.
+
+Along the path the wheel rates are α̇ = g(s)·ṡ (:mod:`jaxbeam.path`), so with v = ṡ, a = s̈, j = s⃛
+
+    α̇ = g·v,    α̈ = g′·v² + g·a,    α⃛ = g″·v³ + 3·g′·v·a + g·j         (:func:`wheel_derivatives`)
+
+Slowing a profile by k ≥ 1 (same path, T → k·T) divides v, a, j by k, k², k³, so the least k that makes
+every limit hold is max(|α̇|/max_rate, (|α̈|/max_accel)^½, (|α⃛|/max_jerk)^⅓): :func:`time_scale` on a
+:class:`~jaxbeam._spline.SplineBasis`, :func:`log_slowdowns` per point on a span-local basis. This module
+imports nothing of the optimiser: the backends and :mod:`jaxbeam._phase_plane` import it.
+"""
+
+from __future__ import annotations
+
+import functools
+from functools import partial, reduce
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxbeam import _spline
+from jaxbeam.limits import TracedLimits
+from jaxbeam.path import interpolate, linear_cells
+
+__all__ = [
+    "CheckPoints",
+    "Gains",
+    "constraint_rows",
+    "dense_violation",
+    "log_slowdowns",
+    "point_violations",
+    "time_scale",
+    "weighted_rows",
+    "wheel_derivatives",
+]
+
+
+def wheel_derivatives(g, dg, ddg, v, a, j=None):
+    """THE chain rule: wheel rate, acceleration and (when ``j`` is given) jerk from the gains and the path speed.
+
+    Plain arithmetic (``*``, ``+``), so the same function runs on NumPy/JAX arrays (broadcasting) and on CasADi
+    symbols (elementwise on equal shapes).
+
+    Args:
+        g, dg, ddg: gains g(s) (rad/m), g′ (rad/m²), g″ (rad/m³) at the points; ``ddg`` is unused (may be
+            ``None``) without ``j``. v: path speed ṡ, m/s. a: s̈, m/s². j: s⃛, m/s³, or ``None``.
+
+    Returns:
+        ``(rate, accel, jerk)``: α̇ = g·v, α̈ = g′·v² + g·a, α⃛ = g″·v³ + 3·g′·v·a + g·j (``None`` without ``j``).
+    """
+    v2 = v * v
+    rate = g * v
+    accel = dg * v2 + g * a
+    jerk = None if j is None else ddg * v2 * v + 3 * dg * v * a + g * j
+    return rate, accel, jerk
+
+
+def _kinds(limits) -> int:
+    return 2 if limits.max_jerk is None else 3
+
+
+def constraint_rows(c, duration, table, basis: _spline.SplineBasis, limits):
+    """Normalised limit rows h ≤ 0 (JAX): ±rate/max_rate − 1, ±accel/max_accel − 1[, ±jerk/max_jerk − 1].
+
+    Args:
+        c: free spline coefficients (M,), m/s. duration: T, s. table: the formation's
+            :class:`~jaxbeam.path.PathTable`. basis: the check points, a :class:`~jaxbeam._spline.SplineBasis`
+            or its :class:`CheckPoints`. limits: ``WheelLimits`` or ``TracedLimits``.
+
+    Returns:
+        Array (K·P·n·2·2,) ordered (kind, point, robot, wheel, sign), K = 2, or 3 under a jerk limit.
+    """
+
+    def times(name):  # dense products: one GEMM when vmapped over formations (gathers/scatters are slow)
+        return basis.device[name] @ c
+
+    v = times("B0")[:, None, None]
+    a = (times("B1") / duration)[:, None, None]
+    j = None if limits.max_jerk is None else (times("B2") / duration**2)[:, None, None]
+    kinds = (table.g, table.dg) if j is None else (table.g, table.dg, table.ddg)  # g'' only where it is used: a
+    # gradient through the path table then never differentiates its third-order jets (~25% less to compile)
+    g, dg, *ddg = interpolate(tuple(linear_cells(k) for k in kinds), table.s[1] - table.s[0], duration * times("S"))
+    rate, accel, jerk = wheel_derivatives(g, dg, ddg[0] if ddg else None, v, a, j)
+    rows = [rate / limits.max_rate, accel / limits.max_accel]
+    if jerk is not None:
+        rows.append(jerk / limits.max_jerk)
+    x = jnp.stack(rows)
+    return jnp.stack([x - 1.0, -x - 1.0], -1).reshape(-1)
+
+
+class CheckPoints(NamedTuple):
+    """A :class:`~jaxbeam._spline.SplineBasis`' matrices at its check points as arrays, padded to a multiple of
+    PAD rows by repeating the last point (a repeated row changes no maximum, and gets a zero multiplier): a
+    pytree, so a jitted re-check compiles once per padded size rather than once per set of points (the CasADi
+    refinement makes a new set every solve). ``device`` is the interface :func:`constraint_rows` reads."""
+
+    S: jax.Array
+    B0: jax.Array
+    B1: jax.Array
+    B2: jax.Array
+
+    @property
+    def device(self) -> dict:
+        return self._asdict()
+
+
+PAD = 64
+
+
+@functools.lru_cache(maxsize=4)
+def check_points(basis: _spline.SplineBasis) -> CheckPoints:
+    """:class:`CheckPoints` of ``basis`` (cached: the solves re-check the same dense grid several times)."""
+    p = basis.tau.size
+    index = np.minimum(np.arange(p + (-p % PAD)), p - 1)
+    return CheckPoints(*(jnp.asarray(getattr(basis, name)[index]) for name in CheckPoints._fields))
+
+
+@jax.jit
+def _maxima(c, duration, table, points: CheckPoints, limits: TracedLimits):
+    """Per kind the largest |rate|/max_rate etc. over points and wheels (K,); per point the largest excess."""
+    rows = constraint_rows(c, duration, table, points, limits).reshape(_kinds(limits), points.S.shape[0], -1)
+    return jnp.max(rows, (1, 2)) + 1.0, jnp.max(rows, (0, 2))
+
+
+def _checked(c, duration, table, basis, limits):
+    return _maxima(jnp.asarray(c), duration, table, check_points(basis), TracedLimits.of(limits))
+
+
+def point_violations(c, duration, table, basis: _spline.SplineBasis, limits) -> np.ndarray:
+    """The largest excess |row| − 1 at each check point τ of ``basis`` (P,), > 0 where a limit is exceeded."""
+    return np.asarray(_checked(c, duration, table, basis, limits)[1])[: basis.tau.size]
+
+
+def time_scale(c, duration, table, basis: _spline.SplineBasis, limits, *, speed_up: bool = False):
+    """Slows a profile by the least factor k ≥ 1 that makes every limit hold at ``basis``' points (v/k, a/k²,
+    j/k³); with ``speed_up`` k may also be < 1, so that a limit is reached. Returns ``(c / k, duration · k, k)``."""
+    ratios = np.asarray(_checked(c, duration, table, basis, limits)[0])
+    k = max(float(r) ** (1.0 / (i + 1)) for i, r in enumerate(ratios))
+    k = k if speed_up else max(1.0, k)
+    return c / k, duration * k, k
+
+
+def weighted_rows(lam, c, duration, table, basis: _spline.SplineBasis, limits):
+    """λ·h: multipliers ``lam`` (in :func:`constraint_rows` order on ``basis``) times the rows; differentiable in
+    ``table`` (the envelope theorem's ∂(λ·h)/∂geometry), jitted once per padded size of the basis."""
+    points, p = check_points(basis), basis.tau.size
+    lam = np.asarray(lam, float).reshape(_kinds(limits), p, -1)
+    lam = np.pad(lam, ((0, 0), (0, points.S.shape[0] - p), (0, 0))).reshape(-1)
+    return _weighted(jnp.asarray(lam), jnp.asarray(c), duration, table, points, TracedLimits.of(limits))
+
+
+@jax.jit
+def _weighted(lam, c, duration, table, points, limits):
+    return lam @ constraint_rows(c, duration, table, points, limits)
+
+
+def dense_violation(c, duration, tables, spans: int, limits):
+    """Largest relative limit excess of each profile on 10 points per span plus τ = 1, (B,): the re-check by
+    :func:`constraint_rows` of a batch (``c`` (B, M), ``duration`` (B,), tables with a leading B axis)."""
+    return _dense_violation(c, duration, tables, _spline.basis(spans, 10), TracedLimits.of(limits))
+
+
+@partial(jax.jit, static_argnames=("dense",))
+def _dense_violation(c, duration, tables, dense, limits):
+    return jax.vmap(lambda ci, di, tab: jnp.max(constraint_rows(ci, di, tab, dense, limits)))(c, duration, tables)
+
+
+class Gains(NamedTuple):
+    """The path table's g, g′ (and g″ under a jerk limit) as one vector per wheel, in the cells of
+    :func:`jaxbeam.path.linear_cells` on the uniform station step ``ds``: ``cells[kind][wheel]`` (stations − 1, 2).
+
+    Each wheel's gain is its own vector and the maxima over wheels are elementwise: XLA on CPU runs (and
+    differentiates) that about 1.6× faster than maxima over the table's small (n, 2) trailing axes (measured 135
+    against 223 µs a gradient at 2 000 points)."""
+
+    ds: jax.Array
+    cells: tuple
+
+    @classmethod
+    def of(cls, table, jerk: bool) -> Gains:
+        n = table.s.shape[0]
+        kinds = (table.g, table.dg, table.ddg)[: 3 if jerk else 2]
+        cells = tuple(tuple(linear_cells(col) for col in k.reshape(n, -1).T) for k in kinds)
+        return cls(table.s[1] - table.s[0], cells)
+
+    def at(self, s):
+        """:func:`jaxbeam.path.interpolate` at path positions ``s`` (P,): per kind, the per-wheel gains (P,)."""
+        return interpolate(self.cells, self.ds, s)
+
+
+def log_slowdowns(c, gains: Gains, local, limits, length):
+    """T(c) = L/(w·c) and log k_p (P,) at the points of a span-local basis: the slow-down each point needs,
+    k_p = max over wheels and kinds of (|rate|/max_rate, (|accel|/max_accel)^½, (|jerk|/max_jerk)^⅓).
+
+    The max over a point's wheels is exact (the optax objective smooths only the one over points), which keeps
+    transcendentals to a few per point.
+
+    Args:
+        c: free coefficients (M,). gains: the table's :class:`Gains`. local: a
+            :class:`~jaxbeam._spline.LocalBasis` or its :class:`~jaxbeam._spline.LocalPoints`. limits:
+            ``TracedLimits``. length: track length L, m.
+    """
+    duration = length / (jnp.asarray(local.w) @ c)
+    S, v, dv, ddv = local.evaluate(c)
+    g, dg, *higher = gains.at(duration * S)
+    a = dv / duration
+    j = None if limits.max_jerk is None else ddv / duration**2
+    ddg = higher[0] if higher else (None,) * len(g)
+    wheels = [wheel_derivatives(*gains_w, v, a, j) for gains_w in zip(g, dg, ddg, strict=True)]
+
+    def worst(kind):
+        return reduce(jnp.maximum, [jnp.abs(w[kind]) for w in wheels])
+
+    def log(x):  # finite at rest (x = 0), where no limit is near
+        return jnp.log(x + 1e-30)
+
+    logk = jnp.maximum(log(worst(0) / limits.max_rate), log(worst(1) / limits.max_accel) / 2)
+    if j is not None:
+        logk = jnp.maximum(logk, log(worst(2) / limits.max_jerk) / 3)
+    return duration, logk
