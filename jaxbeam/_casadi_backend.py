@@ -1,10 +1,11 @@
 """CasADi/IPOPT backend of :func:`jaxbeam.optimize.time_optimal`.
 
-The NLP is built from the same pieces as the JAX backend: the spline basis matrices and the path table
+The NLP is built from the same pieces as the JAX backend: the spline basis matrices, the chain rule
+:func:`~jaxbeam._time_scaling.wheel_derivatives` (the same function, here on CasADi symbols) and the path table
 g, g', g'' computed by the JAX model, which enters through CasADi ``linear`` interpolants in s (the same
-interpolation as :meth:`~jaxbeam.path.PathTable.at`, so the NLP and the JAX re-check agree to round-off). Variables are
-x = (c, T, s_p): the spline coefficients, the duration and the path positions at the check points, chained by
-s_{p+1} = s_p + T·(ΔS_p c) so every row is sparse (about 20 non-zeros per check point).
+function on symbols as :func:`jaxbeam.path.interpolate`, so the NLP and the JAX re-check agree to round-off).
+Variables are x = (c, T, s_p): the spline coefficients, the duration and the path positions at the check points,
+chained by s_{p+1} = s_p + T·(ΔS_p c) so every row is sparse (about 20 non-zeros per check point).
 
 The limits are semi-infinite (they must hold at every τ), so the check points are refined by an exchange
 method: after each solve the limits are re-checked on 10 points per span, points where one is exceeded by more
@@ -14,16 +15,17 @@ than ``refine_tol`` are added, and IPOPT re-solves from the previous optimum.
 from __future__ import annotations
 
 import casadi as ca
-import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam import _spline
+from jaxbeam._status import Status
+from jaxbeam._time_scaling import point_violations, wheel_derivatives
 
 _STATUS = {
-    "Solve_Succeeded": "converged",
-    "Solved_To_Acceptable_Level": "converged",
-    "Maximum_Iterations_Exceeded": "max_iterations",
-    "Maximum_CpuTime_Exceeded": "max_iterations",
+    "Solve_Succeeded": Status.CONVERGED,
+    "Solved_To_Acceptable_Level": Status.CONVERGED,
+    "Maximum_Iterations_Exceeded": Status.MAX_ITERATIONS,
+    "Maximum_CpuTime_Exceeded": Status.MAX_ITERATIONS,
 }
 
 
@@ -44,25 +46,17 @@ def _build(basis, gains, limits, ipopt):
     wheels = gains[0].size1_out(0)
     v = ca.repmat(ca.mtimes(_sparse(basis.B0), c).T, wheels, 1)
     a = ca.repmat((ca.mtimes(_sparse(basis.B1), c) / duration).T, wheels, 1)
-    kinds = [g * v / limits.max_rate, (dg * v**2 + g * a) / limits.max_accel]
-    if limits.max_jerk is not None:
-        jr = ca.repmat((ca.mtimes(_sparse(basis.B2), c) / duration**2).T, wheels, 1)
-        kinds.append((ddg * v**3 + 3 * dg * v * a + g * jr) / limits.max_jerk)
+    j = None if limits.max_jerk is None else ca.repmat((ca.mtimes(_sparse(basis.B2), c) / duration**2).T, wheels, 1)
+    rate, accel, jerk = wheel_derivatives(g, dg, ddg, v, a, j)
+    kinds = [rate / limits.max_rate, accel / limits.max_accel]
+    if jerk is not None:
+        kinds.append(jerk / limits.max_jerk)
     ineq = ca.vertcat(*[ca.reshape(k, -1, 1) for k in kinds])  # (kind, point, wheel), each in [-1, 1]
     chain = s[1:] - s[:-1] - duration * ca.mtimes(_sparse(np.diff(basis.S, axis=0)), c)
     eq = ca.vertcat(s[0], chain)
     nlp = {"x": x, "f": duration, "g": ca.densify(ca.vertcat(eq, ineq))}
     solver = ca.nlpsol("time_optimal", "ipopt", nlp, {"ipopt": ipopt, "print_time": False})
     return solver, eq.shape[0], ineq.shape[0]
-
-
-def _violations(c, duration, table, dense, limits):
-    """The largest excess h = |row| − 1 at each dense-grid τ (> 0 where a limit is exceeded)."""
-    from jaxbeam.optimize import constraint_rows
-
-    rows = np.asarray(constraint_rows(jnp.asarray(c), duration, table, dense, limits))
-    kinds = 3 if limits.max_jerk is not None else 2
-    return np.max(rows.reshape(kinds, dense.tau.size, -1), axis=(0, 2))
 
 
 _WARM = {  # re-solves after adding check points start near the previous optimum (saves ~15% of iterations)
@@ -142,17 +136,25 @@ def solve(table, basis, length, limits, c0, d0, options):
         x = np.asarray(sol["x"]).ravel()
         c, duration, lam_g = x[:m], float(x[m]), np.asarray(sol["lam_g"]).ravel()
         lam_x = np.asarray(sol["lam_x"]).ravel()
-        if _STATUS.get(raw) != "converged" or round_ == rounds:  # the multipliers belong to this basis
+        if _STATUS.get(raw) is not Status.CONVERGED or round_ == rounds:  # the multipliers belong to this basis
             break
-        excess = _violations(c, duration, table, dense, limits)
+        excess = point_violations(c, duration, table, dense, limits)
         bad = dense.tau[(excess > tol) & ~np.isin(dense.tau, basis.tau)]
         if bad.size == 0:
             break
         new = _spline.basis_at(basis.spans, np.union1d(basis.tau, bad))
         warm = _carry_multipliers(basis.tau, new.tau, lam_g, lam_x, n_eq, m, wheels)
         basis = new
-    status = _STATUS.get(raw, "failed")
-    message = "IPOPT converged" if status == "converged" else f"IPOPT did not converge: {raw}"
+    status = _STATUS.get(raw, Status.FAILED)
+    if status is Status.CONVERGED:
+        message = "IPOPT converged"
+    elif status is Status.MAX_ITERATIONS:
+        message = (
+            f"IPOPT did not converge ({raw} after {iterations} iterations); the profile is time-scaled to hold every "
+            "limit but may be slower than the optimum: raise options['max_iter']"
+        )
+    else:
+        message = f"IPOPT did not converge ({raw}): {status.advice}"
     lam = lam_g[n_eq:]
     lam = np.stack([np.maximum(lam, 0.0), np.maximum(-lam, 0.0)], -1).reshape(-1)  # as constraint_rows orders
     return c, duration, lam, iterations, status, message, basis

@@ -22,8 +22,7 @@ through the same compiled code.
 
 from __future__ import annotations
 
-from functools import partial, reduce
-from typing import NamedTuple
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -32,95 +31,20 @@ import optax
 
 from jaxbeam import _spline
 from jaxbeam._devices import shard_map, spread
-from jaxbeam._phase_plane import phase_plane_guess
-from jaxbeam.path import cell
-
-
-class TracedLimits(NamedTuple):
-    """The limits as traced arrays (a pytree: jit compiles once per jerk/no-jerk, not per value)."""
-
-    max_rate: jax.Array
-    max_accel: jax.Array
-    max_jerk: jax.Array | None
-
-    @classmethod
-    def of(cls, limits):
-        jerk = None if limits.max_jerk is None else jnp.asarray(float(limits.max_jerk))
-        return cls(jnp.asarray(float(limits.max_rate)), jnp.asarray(float(limits.max_accel)), jerk)
-
-
-class Gains(NamedTuple):
-    """The path table's g, g′ (and g″ under a jerk limit) as per-wheel columns on the uniform station step
-    ``ds``: ``columns`` (K, W, stations - 1, 2) holds each cell's value and slope, so a point's interpolation
-    is one gather of a contiguous pair. Each wheel's gain is its own vector and the maxima over wheels are
-    elementwise: XLA on CPU runs (and differentiates) that about 1.6× faster than maxima over the table's
-    small (n, 2) trailing axes (measured 135 against 223 µs a gradient at 2 000 points)."""
-
-    ds: jax.Array
-    columns: jax.Array
-
-    @classmethod
-    def of(cls, table, jerk: bool):
-        n = table.s.shape[0]
-        kinds = (table.g, table.dg, table.ddg)[: 3 if jerk else 2]
-        cols = jnp.stack([k.reshape(n, -1).T for k in kinds])  # (K, W, n)
-        return cls(table.s[1] - table.s[0], jnp.stack([cols[..., :-1], cols[..., 1:] - cols[..., :-1]], -1))
-
-    def at(self, s):
-        """Linear interpolation at path positions ``s`` (P,): per kind, the list of per-wheel gains (P,)."""
-        k, u = cell(s, self.ds, self.columns.shape[-2] + 1)
-        return [[col[k, 0] + col[k, 1] * u for col in kind] for kind in self.columns]
-
-
-def _ratios(c, gains, local, limits, length):
-    """T(c) and log k_p (P,): the slow-down each local point needs, k_p = max over wheels and kinds of
-    (|rate|/max_rate, (|accel|/max_accel)^½, (|jerk|/max_jerk)^⅓). The max over a point's wheels is taken
-    exactly (only the log-sum-exp over points is smoothed), which keeps transcendentals to a few per point."""
-    duration = length / (jnp.asarray(local.w) @ c)
-    S, v, dv, ddv = local.evaluate(c)
-    g, dg, *higher = gains.at(duration * S)
-    a = dv / duration
-
-    def worst(rows):
-        return reduce(jnp.maximum, [jnp.abs(r) for r in rows])
-
-    def log(x):  # finite at rest (x = 0), where no limit is near
-        return jnp.log(x + 1e-30)
-
-    rate = worst(g) * v  # v ≥ 0
-    accel = worst([d * (v * v) + gw * a for gw, d in zip(g, dg, strict=True)])
-    logk = jnp.maximum(log(rate / limits.max_rate), log(accel / limits.max_accel) / 2)
-    if limits.max_jerk is not None:
-        jr = ddv / duration**2
-        jerk = worst([dd * v**3 + 3 * d * v * a + gw * jr for gw, d, dd in zip(g, dg, higher[0], strict=True)])
-        logk = jnp.maximum(logk, log(jerk / limits.max_jerk) / 3)
-    return duration, logk
+from jaxbeam._phase_plane import best_start
+from jaxbeam._status import Status
+from jaxbeam._time_scaling import Gains, log_slowdowns
+from jaxbeam.limits import TracedLimits
 
 
 def log_scaled_duration(c, gains, local, limits, length, temperature):
-    """log(T(c)·k_τ(c)), smoothed max k_τ (≥ the exact k; equal as τ → 0); ``gains``: a :class:`Gains`."""
-    duration, logs = _ratios(c, gains, local, limits, length)
+    """log(T(c)·k_τ(c)), smoothed max k_τ (≥ the exact k; equal as τ → 0); ``gains``: a
+    :class:`~jaxbeam._time_scaling.Gains`."""
+    duration, logs = log_slowdowns(c, gains, local, limits, length)
     return jnp.log(duration) + temperature * jax.nn.logsumexp(logs / temperature)
 
 
 T_END = 2e-4  # final log-sum-exp temperature (duration_gradient differentiates the objective at it)
-ACCEL_SCALES = (1.0,)  # phase-plane starts tried without a jerk limit (more starts measured no better)
-JERK_ACCEL_SCALES = (1.0, 0.7, 0.5, 0.35, 0.25, 0.18)  # a jerk limit is not in the phase plane: gentler ramps
-
-
-def best_start(table, gains, limits, dense, length):
-    """The phase-plane start with the least exactly time-scaled duration among versions planned with reduced
-    acceleration limits (ACCEL_SCALES, or JERK_ACCEL_SCALES under a jerk limit); ``gains``: the table's
-    :class:`Gains`."""
-
-    def candidate(scale):
-        c = phase_plane_guess(table, limits._replace(max_accel=limits.max_accel * scale), dense.spans)
-        duration, logs = _ratios(c, gains, dense, limits, length)
-        return c, jnp.log(duration) + jnp.max(logs)
-
-    scales = ACCEL_SCALES if limits.max_jerk is None else JERK_ACCEL_SCALES
-    cands, values = jax.vmap(candidate)(jnp.asarray(scales))
-    return cands[jnp.argmin(values)]
 
 
 def dense_basis(spans, points_per_span):
@@ -144,7 +68,7 @@ def _cosine(x):
     return 0.05 + 0.95 * 0.5 * (1 + jnp.cos(jnp.pi * jnp.minimum(x, 1.0)))
 
 
-def _solve_one(table, length, lr, t_start, t_end, tol, *, active, patience, dense, limits, max_steps, anneal, chunk):
+def _solve_one(table, length, lr, t_start, t_end, tol, max_steps, *, active, patience, dense, limits, anneal, chunk):
     """Adam in chunks of ``chunk`` steps, each followed by a check of the exact objective log(T·k) on the
     ``dense`` grid, until over the last ``patience`` checks the best value improved by less than ``tol`` per 100
     steps (or ``max_steps``); returns the best iterate, exactly time-scaled. The temperature anneals
@@ -157,7 +81,7 @@ def _solve_one(table, length, lr, t_start, t_end, tol, *, active, patience, dens
     opt = optax.chain(optax.scale_by_adam(), optax.scale_by_schedule(lambda n: -lr * _cosine(n / anneal)))
 
     def exact(c):
-        duration, logs = _ratios(c, gains, dense, limits, length)
+        duration, logs = log_slowdowns(c, gains, dense, limits, length)
         return jnp.log(duration) + jnp.max(logs), logs
 
     def nearest(logs):
@@ -191,22 +115,22 @@ def _solve_one(table, length, lr, t_start, t_end, tol, *, active, patience, dens
     v0, logs0 = exact(c0)
     start = (c0, opt.init(c0), jnp.asarray(0, jnp.int32), c0, jnp.full(patience + 1, v0), logs0, jnp.asarray(False))
     _, _, n, c, _, _, done = jax.lax.while_loop(going, run_chunk, start)
-    duration, logs = _ratios(c, gains, dense, limits, length)  # exact scaling on the dense grid
+    duration, logs = log_slowdowns(c, gains, dense, limits, length)  # exact scaling on the dense grid
     k = jnp.exp(jnp.max(logs))
     return c / k, duration * k, jnp.max(logs), n, done
 
 
-_STATIC = ("active", "patience", "dense", "max_steps", "anneal", "chunk", "batch_size", "mesh")
+_STATIC = ("active", "patience", "dense", "anneal", "chunk", "batch_size", "mesh")  # max_steps is traced
 
 
 @partial(jax.jit, static_argnames=_STATIC)
-def _solve_batch(tables, scalars, limits, *, active, patience, dense, max_steps, anneal, chunk, batch_size, mesh):
+def _solve_batch(tables, scalars, limits, *, active, patience, dense, anneal, chunk, batch_size, mesh):
     """The batch in one compiled loop, ``batch_size`` formations vmapped at a time (``lax.map``), so each group
     stops at its own convergence rather than at the slowest formation's. With a ``mesh`` (several devices) each
     device maps over its own slice of the batch (``shard_map``)."""
 
     def mapped(tables, scalars, limits):
-        fixed = dict(active=active, patience=patience, dense=dense, max_steps=max_steps, anneal=anneal, chunk=chunk)
+        fixed = dict(active=active, patience=patience, dense=dense, anneal=anneal, chunk=chunk)
         run = partial(_solve_one, limits=limits, **fixed)
         return jax.lax.map(lambda tab: run(tab, *scalars), tables, batch_size=batch_size)
 
@@ -234,16 +158,15 @@ def _check_options(opts):
         raise ValueError(f"options['lr']={opts['lr']!r} must be > 0")
 
 
-def solve(tables, spans, length, limits, options, points_per_span):
-    """Batched solve: returns (c (B, M), T (B,), status tuple, message tuple, Adam steps (B,)).
+def resolve_options(options, limits, points_per_span) -> dict:
+    """Every optax option, the given ``options`` over the defaults (per jerk / no jerk limit), checked.
 
-    ``options``: ``max_steps`` (Adam steps at most), ``anneal`` (steps over which the temperature falls from
-    ``t_start`` to ``t_end`` and the learning rate ``lr`` follows its cosine), ``chunk`` (steps between checks
-    of the exact minimum time on the dense grid), ``active_points`` (of each span's dense points, how many the
-    gradient sees between checks: those nearest their limits at the last check), ``patience`` (the solve stops
-    once the best minimum time has improved by less than ``tol`` relative per 100 steps over the last
-    ``patience`` checks), ``batch_size`` (formations vmapped at a time). Defaults are set below, per jerk / no
-    jerk limit.
+    ``max_steps`` (Adam steps at most), ``anneal`` (steps over which the temperature falls from ``t_start`` to
+    ``t_end`` and the learning rate ``lr`` follows its cosine), ``chunk`` (steps between checks of the exact
+    minimum time on the dense grid), ``active_points`` (of each span's dense points, how many the gradient sees
+    between checks: those nearest their limits at the last check), ``patience`` (the solve stops once the best
+    minimum time has improved by less than ``tol`` relative per 100 steps over the last ``patience`` checks),
+    ``batch_size`` (formations vmapped at a time). Unknown keys are an error naming the valid ones.
     """
     # without a jerk limit the phase-plane start is within 0.4-6% of the optimum (the spline rounds the profile's
     # corners): a short, gentle polish. The gradient sees each span's 4 of 10 points nearest their limits,
@@ -256,42 +179,51 @@ def solve(tables, spans, length, limits, options, points_per_span):
     defaults = dict(
         max_steps=4000, anneal=30, chunk=5, lr=0.002, t_start=0.008, t_end=T_END, tol=1e-4, batch_size=batch_size
     )
-    dense = dense_basis(spans, points_per_span)
     defaults.update(active_points=4, patience=4)
     if limits.max_jerk is not None:
-        defaults.update(anneal=3000, chunk=100, lr=0.01, t_start=0.05, active_points=dense.pps, patience=1)
+        pps = max(10, int(points_per_span))  # dense_basis's points a span
+        defaults.update(anneal=3000, chunk=100, lr=0.01, t_start=0.05, active_points=pps, patience=1)
     unknown = sorted(set(options) - set(defaults))
     if unknown:
         raise ValueError(f"options={unknown} are not optax options; choose from {sorted(defaults)}")
     opts = {**defaults, **options}
     _check_options(opts)
-    max_steps, anneal = int(opts["max_steps"]), int(opts["anneal"])
-    lr, t_start, t_end, tol = (float(opts[k]) for k in ("lr", "t_start", "t_end", "tol"))
+    return opts
+
+
+def solve(tables, spans, length, limits, opts, points_per_span):
+    """Batched solve: returns (c (B, M), T (B,), statuses, messages, Adam steps (B,)), statuses a tuple of
+    :class:`~jaxbeam._status.Status`; ``opts`` from :func:`resolve_options`."""
+    max_steps, tol = int(opts["max_steps"]), float(opts["tol"])
     tables, mesh, count = spread(tables)
     out = _solve_batch(
         tables,
-        tuple(jnp.asarray(x) for x in (length, lr, t_start, t_end, tol)),
+        (
+            *(jnp.asarray(float(x)) for x in (length, *(opts[k] for k in ("lr", "t_start", "t_end", "tol")))),
+            jnp.asarray(max_steps, jnp.int32),
+        ),
         TracedLimits.of(limits),
         active=int(opts["active_points"]),
         patience=int(opts["patience"]),
-        dense=dense,
-        max_steps=max_steps,
-        anneal=anneal,
+        dense=dense_basis(spans, points_per_span),
+        anneal=int(opts["anneal"]),
         chunk=int(opts["chunk"]),
         batch_size=int(opts["batch_size"]),
         mesh=mesh,
     )
     c, duration, log_k, steps, done = (np.asarray(x)[:count] for x in out)
     ok = np.isfinite(duration) & np.all(np.isfinite(c), axis=-1) & np.isfinite(np.asarray(log_k))
-    status = tuple(("converged" if d else "max_iterations") if o else "failed" for o, d in zip(ok, done, strict=True))
-    message = tuple(
-        (
-            f"Adam converged in {n} steps (the minimum time improved by < {tol:g} relative per 100 steps)"
-            if d
-            else f"Adam did not converge in {max_steps} steps (limits hold after the exact time-scaling)"
-        )
-        if o
-        else "the optax solve produced NaN/inf"
-        for o, d, n in zip(ok, done, steps, strict=True)
-    )
-    return c, duration, status, message, steps
+    ended = (Status.MAX_ITERATIONS, Status.CONVERGED)
+    status = tuple(ended[bool(d)] if o else Status.FAILED for o, d in zip(ok, done, strict=True))
+
+    def message(status, n):
+        if status is Status.CONVERGED:
+            return f"Adam converged in {n} steps (the minimum time improved by < {tol:g} relative per 100 steps)"
+        if status is Status.MAX_ITERATIONS:
+            return (
+                f"Adam did not converge in options['max_steps']={max_steps} steps; the profile holds every limit "
+                "after the exact time-scaling but may be slower than the optimum: raise options['max_steps']"
+            )
+        return f"the optax solve produced NaN/inf: {status.advice}"
+
+    return c, duration, status, tuple(message(st, int(n)) for st, n in zip(status, steps, strict=True)), steps

@@ -1,20 +1,28 @@
-"""The phase-plane (TOPP) profile of a path table in JAX, and its sampling as a spline speed shape.
+"""The initial guesses of the time-optimal solvers: the phase-plane (TOPP) profile of a path table in JAX, its
+sampling as a spline speed shape, and the best of a few such starts.
 
 The time-optimal profile under rate and acceleration limits alone, by reachability passes in the manner of
 TOPP-RA: the velocity limit curve, a backward ``lax.scan`` for the controllable sets, a forward one for the
 greatest admissible path acceleration. It meets every limit at the table's stations and its time is within 1%
-of toppra's on the benchmark cases. Both backends start from it (:func:`jaxbeam._optax_backend.best_start`).
+of toppra's on the benchmark cases. Both backends start from :func:`best_start` (the optax solve inside its
+compiled loop; CasADi through :func:`initial_guess`, time-scaled onto its check points).
 """
 
 from __future__ import annotations
+
+from functools import partial
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam import _spline
+from jaxbeam._time_scaling import Gains, log_slowdowns, time_scale
+from jaxbeam.limits import TracedLimits
 
 SHIFT = 1.0  # spans by which the phase-plane profile is delayed at each end (measured best of 0, 1, 1.5, 2, 3)
+ACCEL_SCALES = (1.0,)  # phase-plane starts tried without a jerk limit (more starts measured no better)
+JERK_ACCEL_SCALES = (1.0, 0.7, 0.5, 0.35, 0.25, 0.18)  # a jerk limit is not in the phase plane: gentler ramps
 
 
 def phase_plane(table, limits):
@@ -82,3 +90,36 @@ def phase_plane_guess(table, limits, spans):
     tau = np.clip((_spline.greville(spans) - shift) / (1 - 2 * shift), 0.0, 1.0)
     c = jnp.interp(jnp.asarray(tau) * t[-1], t, speed)
     return c / jnp.mean(c)
+
+
+def best_start(table, gains: Gains, limits: TracedLimits, dense: _spline.LocalBasis, length):
+    """The phase-plane start with the least exactly time-scaled duration (on ``dense``) among versions planned
+    with reduced acceleration limits (ACCEL_SCALES, or JERK_ACCEL_SCALES under a jerk limit): c (M,), mean 1.
+
+    Args:
+        table: the path table. gains: its :class:`~jaxbeam._time_scaling.Gains`. limits: traced limits.
+        dense: the span-local grid the durations are compared on. length: track length, m.
+    """
+
+    def candidate(scale):
+        c = phase_plane_guess(table, limits._replace(max_accel=limits.max_accel * scale), dense.spans)
+        duration, logs = log_slowdowns(c, gains, dense, limits, length)
+        return c, jnp.log(duration) + jnp.max(logs)
+
+    scales = ACCEL_SCALES if limits.max_jerk is None else JERK_ACCEL_SCALES
+    cands, values = jax.vmap(candidate)(jnp.asarray(scales))
+    return cands[jnp.argmin(values)]
+
+
+@partial(jax.jit, static_argnames=("spans",))
+def _best_start(table, limits, length, spans):
+    gains = Gains.of(table, limits.max_jerk is not None)
+    return best_start(table, gains, limits, _spline.local_basis(spans, 10), length)
+
+
+def initial_guess(table, basis: _spline.SplineBasis, length: float, limits):
+    """A feasible start for the CasADi solve: :func:`best_start` on the spline, time-scaled so that every limit
+    holds at ``basis``' check points and one is reached. Returns ``(c (M,), duration)``."""
+    c = np.asarray(_best_start(table, TracedLimits.of(limits), float(table.s[-1]), basis.spans), float)
+    c, duration, _ = time_scale(c, length / float(basis.w @ c), table, basis, limits, speed_up=True)
+    return c, duration

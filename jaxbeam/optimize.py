@@ -7,153 +7,165 @@ duration T and a rest-to-rest C2 speed v(τ) = Σ c_k B_k(τ) (cubic B-spline in
     T·(w·c) = L (the whole track),   c ≥ 0 (forward motion),
     |g(s)·v| ≤ max_rate,   |g'(s)·v² + g(s)·s̈| ≤ max_accel,   |g''·v³ + 3g'·v·s̈ + g·s⃛| ≤ max_jerk (optional)
 
-at check points (CasADi: 1 per spline span, refined where a 10-per-span re-check finds an excess; optax: 10 per
-span). ``backend="casadi"`` solves it with IPOPT; ``backend="optax"`` minimises the exactly time-scaled duration
-with Adam from a phase-plane start, jit-compiled and mapped over a batch of formations. Both finish with an
-exact time-scaling that makes every checked constraint hold, and return an :class:`OptimizeResult` whose
-``profile`` :func:`jaxbeam.simulate` accepts. :func:`duration_gradient` gives d(T*)/d(geometry) by the
-envelope theorem (multipliers × ∂constraints/∂geometry, by JAX AD through the path table).
+(the chain rule of :mod:`jaxbeam._time_scaling`) at check points (CasADi: 1 per spline span, refined where a
+10-per-span re-check finds an excess; optax: 10 per span). ``backend="casadi"`` solves it with IPOPT;
+``backend="optax"`` minimises the exactly time-scaled duration with Adam from a phase-plane start
+(:mod:`jaxbeam._phase_plane`), jit-compiled and mapped over a batch of formations. Both finish with an exact
+time-scaling that makes every checked constraint hold, and return an :class:`OptimizeResult` whose ``profile``
+:func:`jaxbeam.simulate` accepts and whose ``problem`` says what was solved. :func:`duration_gradient` gives
+d(T*)/d(geometry) by the envelope theorem (multipliers × ∂constraints/∂geometry, by JAX AD through the path
+table); :func:`fixed_time` tracks the track in a duration below the minimum (:mod:`jaxbeam.tracking`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
+import warnings
+from collections.abc import Callable, Mapping
 from functools import partial
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbeam import _spline
+from jaxbeam import _casadi_backend, _optax_backend, _spline, tracking
+from jaxbeam._checks import positive
+from jaxbeam._phase_plane import initial_guess
+from jaxbeam._status import Status
+from jaxbeam._time_scaling import (
+    Gains,
+    constraint_rows,
+    dense_violation,
+    point_violations,
+    time_scale,
+    weighted_rows,
+)
 from jaxbeam.formation import Formation
 from jaxbeam.limits import WheelLimits
 from jaxbeam.path import PathTable, path_table
 from jaxbeam.profile import Profile
 from jaxbeam.track import Track
+from jaxbeam.tracking import TrackingResult
 
 __all__ = [
+    "BACKENDS",
+    "STAGES",
     "OptimizeResult",
+    "Status",
+    "TimeOptimalProblem",
     "TrackingResult",
     "constraint_rows",
+    "design",
     "duration_gradient",
     "fixed_time",
     "stretch",
     "time_optimal",
 ]
 
-_BACKENDS = ("casadi", "optax")
+BACKENDS = ("casadi", "optax")
+STAGES = ("path table g(s)", "solve", "time-scaling and dense re-check")
+"""The stages of :func:`time_optimal`: ``progress(done, len(STAGES))`` is called as each ends (so a CLI prints
+``STAGES[done - 1]``)."""
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)
+class TimeOptimalProblem:
+    """What a :func:`time_optimal` result was solved for: enough to rebuild its path table and check points.
+
+    Attributes:
+        formation: the formation (a batch, leading axis B, for a batched result). track, limits: as given.
+        spans: spline spans. points_per_span: check points a span in the solve. table_points, beta_f0: of the
+            path table. check_tau: (P,) τ of the CasADi check points the multipliers belong to (refined by the
+            solve; ``None`` for optax). t_end: the final log-sum-exp temperature of the optax objective (``None``
+            for CasADi).
+    """
+
+    formation: Formation
+    track: Track
+    limits: WheelLimits
+    spans: int
+    points_per_span: int
+    table_points: int
+    beta_f0: object = None
+    check_tau: np.ndarray | None = None
+    t_end: float | None = None
+
+    def table(self, formation: Formation | None = None) -> PathTable:
+        """The path table of ``formation`` (default: the problem's) on this track (differentiable in it)."""
+        f = self.formation if formation is None else formation
+        return path_table(f, self.track, points=self.table_points, beta_f0=self.beta_f0)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
 class OptimizeResult:
     """Outcome of :func:`time_optimal`. For a batch of B formations every array gains a leading B axis and
     ``status``/``message`` become tuples.
 
     Attributes:
-        duration: minimum time T, s. status: ``"converged"``, ``"max_iterations"``, ``"limits_violated"`` or
-            ``"failed"``. message: a plain sentence. t, s, speed: (N,) samples of the profile (s, m, m/s).
-        profile: a :class:`~jaxbeam.profile.Profile` (batched for a batch). coeffs: spline coefficients c.
-        multipliers: constraint multipliers (for :func:`duration_gradient`). max_violation: largest relative
-            excess over a limit at the checked points after time-scaling (≤ 0 when all hold).
-        backend, iterations, solve_time_s: bookkeeping; context: what :func:`duration_gradient` needs.
+        duration: minimum time T, s. status: a :class:`~jaxbeam._status.Status` (``status.advice`` says what to
+            do). message: a plain sentence, with what to change when the solve did not converge. t, s, speed:
+            (N,) samples of the profile (s, m, m/s). profile: a :class:`~jaxbeam.profile.Profile` (batched for a
+            batch). coeffs: spline coefficients c (M,). multipliers: CasADi's constraint multipliers in
+            :func:`constraint_rows` order on ``problem.check_tau`` (``None`` for optax). max_violation: largest
+            relative excess over a limit on 10 points a span after time-scaling (≤ 0 when all hold). backend,
+            iterations, solve_time_s: bookkeeping. problem: the :class:`TimeOptimalProblem` solved.
     """
 
-    duration: object
-    status: object
-    message: object
-    t: object
-    s: object
-    speed: object
+    duration: float | np.ndarray
+    status: Status | tuple[Status, ...]
+    message: str | tuple[str, ...]
+    t: np.ndarray
+    s: np.ndarray
+    speed: np.ndarray
     profile: Profile
-    coeffs: object
-    multipliers: object
-    max_violation: object
+    coeffs: np.ndarray
+    multipliers: np.ndarray | None
+    max_violation: float | np.ndarray
     backend: str
-    iterations: object
+    iterations: int | np.ndarray
     solve_time_s: float
-    context: dict = dataclasses.field(repr=False, default_factory=dict)
+    problem: TimeOptimalProblem = dataclasses.field(repr=False)
 
     @property
-    def success(self):
-        ok = (
-            np.asarray(self.status == "converged")
-            if isinstance(self.status, str)
-            else np.array([s == "converged" for s in self.status])
-        )
-        return bool(ok) if ok.ndim == 0 else ok
+    def success(self) -> bool | np.ndarray:
+        """True where the solver converged (an array for a batch)."""
+        if isinstance(self.status, Status):
+            return self.status is Status.CONVERGED
+        return np.array([s is Status.CONVERGED for s in self.status])
 
 
-def constraint_rows(c, duration, table: PathTable, basis: _spline.SplineBasis, limits: WheelLimits):
-    """Normalised limit rows h ≤ 0 (JAX): ±rate/max_rate − 1, ±accel/max_accel − 1[, ±jerk/max_jerk − 1].
-
-    Args:
-        c: free spline coefficients (M,), m/s. duration: T, s. table: the formation's path table.
-
-    Returns:
-        Array (P·n·2·k·2,) ordered (kind, point, robot, wheel, sign).
-    """
-
-    def times(name):  # dense products: one GEMM when vmapped over formations (gathers/scatters are slow)
-        return basis.device[name] @ c
-
-    s = duration * times("S")
-    v = times("B0")
-    a = times("B1") / duration
-    g, dg, ddg = table.at(s)
-    v3, a3 = v[:, None, None], a[:, None, None]
-    rows = [g * v3 / limits.max_rate, (dg * v3**2 + g * a3) / limits.max_accel]
-    if limits.max_jerk is not None:
-        j3 = (times("B2") / duration**2)[:, None, None]
-        rows.append((ddg * v3**3 + 3 * dg * v3 * a3 + g * j3) / limits.max_jerk)
-    x = jnp.stack(rows)
-    return jnp.stack([x - 1.0, -x - 1.0], -1).reshape(-1)
+def _spans(spans, intervals, default):
+    """``spans``, or the deprecated ``intervals`` alias (a DeprecationWarning; both given is an error)."""
+    if intervals is not None:
+        if spans is not None:
+            raise ValueError(f"spans={spans!r} and intervals={intervals!r} both given: give spans only (its new name)")
+        warnings.warn("intervals= is deprecated; use spans= (the same number)", DeprecationWarning, stacklevel=3)
+        spans = intervals
+    spans = default if spans is None else spans
+    if not isinstance(spans, int | np.integer) or spans < 6:
+        raise ValueError(f"spans={spans!r} must be an integer >= 6 (spline spans of the optimisation grid)")
+    return int(spans)
 
 
-def _time_scale(c, duration, table, basis, limits):
-    """Slows a profile by the least factor k ≥ 1 that makes every checked limit hold (v/k, a/k², j/k³)."""
-    h = np.asarray(constraint_rows(jnp.asarray(c), duration, table, basis, limits)) + 1.0
-    kinds = h.reshape(3 if limits.max_jerk is not None else 2, -1)
-    ratios = [np.max(kinds[i]) ** (1.0 / (i + 1)) for i in range(kinds.shape[0])]
-    k = max(1.0, *ratios)
-    return c / k, duration * k, k
+def _check_progress(progress):
+    if progress is not None and not callable(progress):
+        raise ValueError(f"progress={progress!r} must be None or a callable progress(done, total)")
+    return progress or (lambda done, total: None)
 
 
-def _initial_guess(table, basis, length, limits):
-    """A feasible start: the phase-plane profile on the spline (see :mod:`jaxbeam._optax_backend`), slowed by
-    the least factor that makes every checked limit hold."""
-    from jaxbeam._optax_backend import TracedLimits
-
-    c = np.asarray(_phase_plane(table, TracedLimits.of(limits), float(table.s[-1]), basis.spans), float)
-    c, duration, _ = _time_scale(c, length / float(basis.w @ c), table, basis, limits)
-    return c, duration
-
-
-@partial(jax.jit, static_argnames=("spans",))
-def _phase_plane(table, limits, length, spans):
-    from jaxbeam._optax_backend import Gains, best_start
-
-    return best_start(
-        table, Gains.of(table, limits.max_jerk is not None), limits, _spline.local_basis(spans, 10), length
-    )
-
-
-def _sample(basis, c, duration, n=None):
-    prof = _spline.to_profile(basis.spans, c, duration)
-    t = np.linspace(0, duration, n or 4 * basis.spans + 1)
-    s, v, _ = prof.at(jnp.asarray(t))
-    return prof, t, np.asarray(s), np.asarray(v)
-
-
-def _validate(track, limits, backend, intervals):
+def _validate(formation, track, limits, backend, options):
+    if not isinstance(formation, Formation):
+        raise ValueError(f"formation={formation!r} must be a jaxbeam.Formation (or a batch from jaxbeam.stack)")
     if not isinstance(track, Track):
         raise ValueError(f"track={track!r} must be a jaxbeam Track (see jaxbeam.corner_track)")
     if not isinstance(limits, WheelLimits):
         raise ValueError(f"limits={limits!r} must be a jaxbeam.WheelLimits")
-    if backend not in _BACKENDS:
-        raise ValueError(f"backend={backend!r} is unknown; choose one of {_BACKENDS}")
-    if int(intervals) != intervals or intervals < 6:
-        raise ValueError(f"intervals={intervals!r} must be an integer >= 6")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend={backend!r} is unknown; choose one of {BACKENDS}")
+    if options is not None and not isinstance(options, Mapping):
+        raise ValueError(f"options={options!r} must be a dict of {backend} options")
 
 
 def time_optimal(
@@ -162,12 +174,13 @@ def time_optimal(
     limits: WheelLimits,
     backend: str = "casadi",
     *,
-    intervals: int = 200,
+    spans: int | None = None,
     points_per_span: int | None = None,
     table_points: int = 2001,
     beta_f0=None,
     options: dict | None = None,
-    progress=None,
+    progress: Callable[[int, int], None] | None = None,
+    intervals: int | None = None,
 ) -> OptimizeResult:
     """The fastest rest-to-rest C2 profile along ``track`` whose wheel rates respect ``limits``.
 
@@ -175,71 +188,96 @@ def time_optimal(
         formation: one formation, or (``backend="optax"`` only) a batch with leading axis B.
         track: the exact path of M. limits: :class:`~jaxbeam.limits.WheelLimits`.
         backend: ``"casadi"`` (IPOPT) or ``"optax"`` (exact time-scaling penalty + Adam, batched with ``lax.map``).
-        intervals: spline spans (the optimisation grid). points_per_span: limit check points per span in the
-            solve (default 1 for CasADi, which then adds points where a 10-per-span re-check finds a limit
-            exceeded; for optax the dense grid, at least 10, checked every few steps and exactly time-scaled on
-            at the end, of which the gradient sees each span's ``active_points`` nearest their limits); the
-            final time-scaling re-checks on 10 points per span.
-        table_points: stations of the path table g(s). beta_f0: initial junction angles (default 0).
+        spans: spline spans, the optimisation grid (default 200; ``intervals=`` is its deprecated old name).
+        points_per_span: limit check points per span in the solve (default 1 for CasADi, which then adds points
+            where a 10-per-span re-check finds a limit exceeded; for optax the dense grid, at least 10, checked
+            every few steps and exactly time-scaled on at the end, of which the gradient sees each span's
+            ``active_points`` nearest their limits); the final time-scaling re-checks on 10 points per span.
+        table_points: stations of the path table g(s). beta_f0: initial junction angles (n,) rad (default 0).
         options: backend options (casadi: ``ipopt`` dict, ``max_iter``, ``refine`` rounds, ``refine_tol``;
             optax: ``max_steps``, ``anneal``, ``chunk``, ``lr``, ``t_start``, ``t_end``, ``tol``,
-            ``active_points``, ``patience``, ``batch_size``, see ``_optax_backend.solve``; unknown keys are an
-            error).
-        progress: optional callable(str) for stage messages.
+            ``active_points``, ``patience``, ``batch_size``, see ``_optax_backend.resolve_options``; unknown keys
+            are an error).
+        progress: optional ``progress(done, total)``, called as each of the ``total = len(STAGES)`` stages ends.
 
     Returns:
         :class:`OptimizeResult`; ``status``/``message`` say plainly when the solver did not converge.
+
+    Example:
+        >>> import jaxbeam as jb
+        >>> res = jb.optimize.time_optimal(jb.Formation(), jb.corner_track(), jb.WheelLimits(10.0, 20.0), spans=60)
+        >>> res.status, round(float(res.duration), 1)  # doctest: +SKIP
+        (<Status.CONVERGED: 'converged'>, 23.0)
     """
-    _validate(track, limits, backend, intervals)
-    say = progress or (lambda msg: None)
+    spans = _spans(spans, intervals, 200)
+    _validate(formation, track, limits, backend, options)
+    report = _check_progress(progress)
+    options = dict(options or {})
     batched = jnp.ndim(formation.beam_length) == 1
     if batched and backend != "optax":
         raise ValueError("a batch of formations needs backend='optax' (CasADi solves one formation at a time)")
     if points_per_span is None:
         points_per_span = 1 if backend == "casadi" else 10
-    if int(points_per_span) != points_per_span or points_per_span < 1:
+    if not isinstance(points_per_span, int | np.integer) or points_per_span < 1:
         raise ValueError(f"points_per_span={points_per_span!r} must be a positive integer")
-    basis = _spline.basis(int(intervals), int(points_per_span))
-    length = float(track.length)
-    say("building the path table g(s) by autodiff")
-    table = path_table(formation, track, points=table_points, beta_f0=beta_f0)
-    jax.block_until_ready(table)  # dispatch is asynchronous: keep the table's cost out of solve_time_s
-    context = dict(
-        formation=formation,
-        track=track,
-        limits=limits,
-        basis=basis,
-        table_points=table_points,
-        beta_f0=beta_f0,
-        options=dict(options or {}),
-    )
-    t0 = time.perf_counter()
+    if not isinstance(table_points, int | np.integer) or table_points < 3:
+        raise ValueError(f"table_points={table_points!r} must be an integer >= 3 (stations of the path table)")
     if backend == "casadi":
-        from jaxbeam._casadi_backend import check_options, solve
+        _casadi_backend.check_options(options)  # before the start's compile, not after
+    else:
+        options = _optax_backend.resolve_options(options, limits, points_per_span)
+    problem = TimeOptimalProblem(formation, track, limits, spans, int(points_per_span), int(table_points), beta_f0)
+    table = problem.table()
+    jax.block_until_ready(table)  # dispatch is asynchronous: keep the table's cost out of solve_time_s
+    report(1, len(STAGES))
+    solve = _solve_casadi if backend == "casadi" else _solve_optax
+    return solve(problem, table, options, report)
 
-        check_options(options or {})  # before the start's compile, not after
-        c0, d0 = _initial_guess(table, basis, length, limits)
-        say("solving the NLP with IPOPT")
-        c, duration, lam, iters, status, message, basis = solve(table, basis, length, limits, c0, d0, options or {})
-        context["basis"] = basis  # the refined check points, which the multipliers belong to
-        elapsed = time.perf_counter() - t0
-        say("time-scaling and re-checking the limits")
-        return _finish_casadi(table, basis, limits, c, duration, lam, iters, status, message, elapsed, context)
-    from jaxbeam._optax_backend import solve
 
-    say("solving the time-scaling penalty with optax (Adam)")
-    tables = table if batched else jax.tree.map(lambda x: x[None], table)
-    c, duration, status, message, iters = solve(tables, basis.spans, length, limits, options or {}, points_per_span)
-    context["points_per_span"] = int(points_per_span)
-    prof = _spline.to_profile(basis.spans, c, duration)
-    viol = np.asarray(_dense_violation(jnp.asarray(c), jnp.asarray(duration), tables, basis.spans, limits))
-    t, s, v = _samples(prof, duration, 4 * basis.spans + 1)
+def _solve_casadi(problem, table, options, report):
+    t0 = time.perf_counter()
+    length, limits = float(problem.track.length), problem.limits
+    basis = _spline.basis(problem.spans, problem.points_per_span)
+    c0, d0 = initial_guess(table, basis, length, limits)
+    c, duration, lam, iters, status, message, basis = _casadi_backend.solve(
+        table, basis, length, limits, c0, d0, options
+    )
     elapsed = time.perf_counter() - t0
+    report(2, len(STAGES))
+    check = _spline.basis_at(problem.spans, np.union1d(basis.tau, _spline.basis(problem.spans, 10).tau))
+    c, duration, slowed = time_scale(np.maximum(np.asarray(c, float), 0.0), float(duration), table, check, limits)
+    viol = float(np.max(point_violations(c, duration, table, check, limits)))  # its own points and 10 a span
+    if status is Status.CONVERGED and slowed > 1.01:
+        status = Status.LIMITS_VIOLATED
+        message = (
+            f"IPOPT's profile exceeded a limit between its check points and was slowed by {100 * (slowed - 1):.1f}% "
+            "to hold every limit: raise options['refine'] (refinement rounds) or spans for a faster profile"
+        )
+    problem = dataclasses.replace(problem, check_tau=basis.tau)  # the refined points the multipliers belong to
+    prof, t, s, v = _unbatch(*_profile_and_samples(problem.spans, c[None], np.array([duration])))
+    report(3, len(STAGES))
+    return OptimizeResult(duration, status, message, t, s, v, prof, c, lam, viol, "casadi", iters, elapsed, problem)
+
+
+def _solve_optax(problem, table, opts, report):
+    batched = jnp.ndim(problem.formation.beam_length) == 1
+    spans, limits = problem.spans, problem.limits
+    tables = table if batched else jax.tree.map(lambda x: x[None], table)
+    t0 = time.perf_counter()
+    c, duration, status, message, iters = _optax_backend.solve(
+        tables, spans, float(problem.track.length), limits, opts, problem.points_per_span
+    )
+    report(2, len(STAGES))
+    problem = dataclasses.replace(problem, t_end=float(opts["t_end"]))
+    prof, t, s, v = _profile_and_samples(spans, c, duration)
+    viol = np.asarray(dense_violation(jnp.asarray(c), jnp.asarray(duration), tables, spans, limits))
+    elapsed = time.perf_counter() - t0
+    report(3, len(STAGES))
     if batched:
-        return OptimizeResult(duration, status, message, t, s, v, prof, c, None, viol, "optax", iters, elapsed, context)
-    one = jax.tree.map(lambda x: x[0], prof)
-    fields = (float(duration[0]), status[0], message[0], t[0], s[0], v[0], one, c[0], None, float(viol[0]))
-    return OptimizeResult(*fields, "optax", int(iters[0]), elapsed, context)
+        return OptimizeResult(duration, status, message, t, s, v, prof, c, None, viol, "optax", iters, elapsed, problem)
+    one = _unbatch(prof, t, s, v)
+    fields = (float(duration[0]), status[0], message[0], *one[1:], one[0], c[0], None, float(viol[0]))
+    return OptimizeResult(*fields, "optax", int(iters[0]), elapsed, problem)
 
 
 @jax.jit
@@ -247,72 +285,89 @@ def _profile_samples(prof, t):
     return jax.vmap(lambda p, ti: p.at(ti)[:2])(prof, t)
 
 
-def _samples(prof, duration, n):
-    """(t, s, ṡ) at n uniform times per profile, batched (B, n)."""
-    t = np.linspace(0.0, 1.0, n)[None, :] * np.asarray(duration)[:, None]
+def _profile_and_samples(spans, c, duration):
+    """The batched profile of coefficients c (B, M) and durations (B,), and its (t, s, ṡ) at 4·spans + 1
+    uniform times each (B, N)."""
+    prof = _spline.to_profile(spans, c, duration)
+    t = np.linspace(0.0, 1.0, 4 * spans + 1)[None, :] * np.asarray(duration)[:, None]
     s, v = _profile_samples(prof, jnp.asarray(t))
-    return t, np.asarray(s), np.asarray(v)
+    return prof, t, np.asarray(s), np.asarray(v)
 
 
-def _dense_violation(c, duration, tables, spans, limits):
-    """Largest relative limit excess on 10 points per span (plus τ = 1) of each profile, (B,) — an independent
-    re-check by :func:`constraint_rows` of the optax backend's own time-scaling."""
-    from jaxbeam._optax_backend import TracedLimits
-
-    return _dense_violation_jit(c, duration, tables, _spline.basis(spans, 10), TracedLimits.of(limits))
+def _unbatch(*batched):
+    return tuple(jax.tree.map(lambda x: x[0], b) for b in batched)
 
 
-@partial(jax.jit, static_argnames=("dense",))
-def _dense_violation_jit(c, duration, tables, dense, limits):
-    return jax.vmap(lambda ci, di, tab: jnp.max(constraint_rows(ci, di, tab, dense, limits)))(c, duration, tables)
-
-
-def _finish_casadi(table, basis, limits, c, duration, lam, iters, status, message, elapsed, context):
-    dense = _spline.basis(basis.spans, 10)
-    c, duration, k = _time_scale(np.maximum(np.asarray(c, float), 0.0), float(duration), table, basis, limits)
-    c, duration, k_dense = _time_scale(c, duration, table, dense, limits)  # between the solver's check points too
-    viol = float(np.max(np.asarray(constraint_rows(jnp.asarray(c), duration, table, dense, limits))))
-    slowed = k * k_dense
-    if status == "converged" and slowed > 1.01:
-        status = "limits_violated"
-        message = (
-            f"the solver's profile exceeded a limit (between its check points: raise options['refine']); "
-            f"slowed by {100 * (slowed - 1):.1f}% to hold every limit"
-        )
-    prof, t, s, v = _sample(basis, c, duration)
-    return OptimizeResult(duration, status, message, t, s, v, prof, c, lam, viol, "casadi", iters, elapsed, context)
+def _single(result: OptimizeResult, what: str):
+    if not isinstance(result, OptimizeResult):
+        raise ValueError(f"result={result!r} must be an OptimizeResult from time_optimal")
+    if np.ndim(result.duration) != 0:
+        raise ValueError(f"{what} takes a single-formation result; index the batch's formations one at a time")
 
 
 def duration_gradient(result: OptimizeResult) -> Formation:
     """d(minimum time)/d(geometry) of a single-formation result, as a :class:`Formation` of partials (s/m).
 
-    By the envelope theorem dT*/dθ = Σ_i λ_i ∂h_i/∂θ at the optimum, with θ entering through the path table
-    (differentiated by JAX through the rollout that builds it).
+    By the envelope theorem dT*/dθ = Σ_i λ_i ∂h_i/∂θ at the optimum (CasADi's multipliers on its check points;
+    for optax, the unconstrained min of T·k_τ: T*·∂ log k_τ/∂θ on its dense grid), with θ entering through the
+    path table: the derivative with respect to the table's gains, pulled back through the rollout that builds
+    them by JAX AD (compiled once per track and limit kind, then shared by both backends and design loops).
     """
-    ctx = result.context
-    if np.ndim(result.duration) != 0:
-        raise ValueError("duration_gradient takes a single-formation result")
-    basis, limits = ctx["basis"], ctx["limits"]
+    _single(result, "duration_gradient")
+    p = result.problem
     c, duration = jnp.asarray(result.coeffs), float(result.duration)
+    jerk = p.limits.max_jerk is not None
+    if result.backend == "optax":
+        local = _optax_backend.dense_basis(p.spans, p.points_per_span)  # the grid the objective was checked on
+        args = (c / jnp.mean(c), duration, p.limits.traced(), float(p.track.length), p.t_end)
+        ct = _optax_cotangent(p.table(), *args, local=local)
+    else:
+        basis = _spline.basis_at(p.spans, p.check_tau)
+        ct = jax.grad(lambda table: weighted_rows(result.multipliers, c, duration, table, basis, p.limits))(p.table())
+    # the stations s do not depend on the geometry: only the gains' cotangents are pulled back
+    return _table_pullback(_TableSpec.of(p), 3 if jerk else 2)(p.formation, (ct.g, ct.dg, ct.ddg)[: 3 if jerk else 2])
 
-    def table(f):
-        return path_table(f, ctx["track"], points=ctx["table_points"], beta_f0=ctx["beta_f0"])
 
-    if result.backend == "optax":  # unconstrained min of T·k_τ: dT*/dθ = T*·∂ log k_τ/∂θ at the optimum
-        from jaxbeam._optax_backend import T_END, Gains, dense_basis, log_scaled_duration
+@partial(jax.jit, static_argnames=("local",))
+def _optax_cotangent(table, c, duration, limits, length, t_end, *, local):
+    """∂(T*·log(T·k_τ))/∂table at the optax optimum (the envelope theorem's derivative, before the pullback)."""
 
-        length = float(ctx["track"].length)
-        t_end = float(ctx.get("options", {}).get("t_end", T_END))
-        local = dense_basis(basis.spans, ctx["points_per_span"])  # the grid the solve's objective was checked on
-        jerk = limits.max_jerk is not None
+    def objective(table):
+        gains = Gains.of(table, limits.max_jerk is not None)
+        return duration * _optax_backend.log_scaled_duration(c, gains, local, limits, length, t_end)
 
-        def objective(f):
-            return log_scaled_duration(c / jnp.mean(c), Gains.of(table(f), jerk), local, limits, length, t_end)
+    return jax.grad(objective)(table)
 
-        grad = jax.grad(objective)
-        return jax.tree.map(lambda g: g * duration, grad(ctx["formation"]))
-    lam = jnp.asarray(result.multipliers)
-    return jax.grad(lambda f: lam @ constraint_rows(c, duration, table(f), basis, limits))(ctx["formation"])
+
+@dataclasses.dataclass(frozen=True)
+class _TableSpec:
+    """What builds a path table besides the formation, hashed by content (a cache key)."""
+
+    key: tuple
+    track: Track = dataclasses.field(compare=False)
+    table_points: int = dataclasses.field(compare=False)
+    beta_f0: object = dataclasses.field(compare=False)
+
+    @classmethod
+    def of(cls, problem: TimeOptimalProblem) -> _TableSpec:
+        def content(tree):
+            leaves, treedef = jax.tree.flatten(tree)
+            return treedef, tuple((np.shape(x), np.asarray(x).tobytes()) for x in leaves)
+
+        key = (content(problem.track), problem.table_points, content(problem.beta_f0))
+        return cls(key, problem.track, problem.table_points, problem.beta_f0)
+
+
+@functools.lru_cache(maxsize=8)
+def _table_pullback(spec: _TableSpec, kinds: int):
+    """Jitted (formation, cotangents of the table's first ``kinds`` of g, g′, g″) → the formation's cotangent.
+    Only the kinds a problem uses are differentiated (g″'s third-order jets would double the compile)."""
+
+    def gains(formation):
+        table = path_table(formation, spec.track, points=spec.table_points, beta_f0=spec.beta_f0)
+        return (table.g, table.dg, table.ddg)[:kinds]
+
+    return jax.jit(lambda formation, cts: jax.vjp(gains, formation)[1](cts)[0])
 
 
 def stretch(result: OptimizeResult, duration: float) -> Profile:
@@ -321,8 +376,7 @@ def stretch(result: OptimizeResult, duration: float) -> Profile:
     Raises:
         ValueError: ``duration`` below the minimum time (the message states the minimum).
     """
-    from jaxbeam._checks import positive
-
+    _single(result, "stretch")
     duration = positive("duration", duration, "a duration in seconds")
     t_min = float(result.duration)
     if duration < t_min * (1 - 1e-12):
@@ -331,7 +385,47 @@ def stretch(result: OptimizeResult, duration: float) -> Profile:
             "use fixed_time() to track the path as closely as the limits allow instead"
         )
     c = np.asarray(result.coeffs) * t_min / duration
-    return _spline.to_profile(result.context["basis"].spans, c, duration)
+    return _spline.to_profile(result.problem.spans, c, duration)
+
+
+def fixed_time(
+    formation: Formation,
+    track: Track,
+    limits: WheelLimits,
+    duration: float,
+    backend: str = "optax",
+    *,
+    spans: int = 24,
+    n_steps: int = 200,
+    options: dict | None = None,
+) -> TrackingResult:
+    """Commands the beam for a fixed ``duration``: exactly along the track when the limits allow it, else as close
+    to it as they allow, ending at rest at the track's end (:func:`jaxbeam.tracking.fixed_time`, given the
+    time-optimal profile of :func:`time_optimal` with ``backend="optax"`` on ``max(4·spans, 60)`` spans).
+
+    Args:
+        formation: one formation. track, limits: as for :func:`time_optimal`. duration: T, s (> 0).
+        backend: of the tracking solve, ``"optax"`` (limits penalised) or ``"casadi"`` (limits hard in IPOPT).
+        spans: B-spline spans of the commanded motion. n_steps: RK4 steps of the rollout. options: of the
+            tracking backend (see :func:`jaxbeam.tracking.fixed_time`).
+    """
+    duration = positive("duration", duration, "a duration in seconds")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend={backend!r} is unknown; choose one of {BACKENDS}")
+    if not isinstance(spans, int | np.integer):
+        raise ValueError(f"spans={spans!r} must be an integer (B-spline spans of the commanded motion)")
+    best = time_optimal(formation, track, limits, "optax", spans=max(4 * int(spans), 60))
+    return tracking.fixed_time(
+        formation,
+        track,
+        limits,
+        duration,
+        optimal_profile=best.profile,
+        backend=backend,
+        spans=spans,
+        n_steps=n_steps,
+        options=options,
+    )
 
 
 def design(
@@ -343,30 +437,46 @@ def design(
     bounds: tuple[float, float],
     steps: int = 8,
     backend: str = "casadi",
-    intervals: int = 150,
+    spans: int | None = None,
     step_size: float = 0.02,
+    progress: Callable[[int, int], None] | None = None,
+    intervals: int | None = None,
 ):
     """Picks the value of one scalar geometry ``field`` in ``bounds`` that minimises the minimum time, by
     projected gradient descent on :func:`duration_gradient` with step halving when the time does not drop.
     Other fields (``attach`` included) are kept as given.
 
+    Args:
+        field: ``beam_length``, ``half_track``, ``hitch_offset`` or ``wheel_radius``. bounds: (low, high), m.
+        steps: descent steps (one time-optimal solve each, after the first). backend, spans: of each solve
+            (default 150 spans; ``intervals=`` is the deprecated old name). step_size: first step as a fraction
+            of the bounds' width. progress: optional ``progress(done, total)`` after each of the at most
+            ``total = steps + 1`` solves.
+
     Returns:
         ``(best_formation, history)`` where history lists ``(value, duration, gradient)`` per evaluation.
     """
+    spans = _spans(spans, intervals, 150)
+    report = _check_progress(progress)
     if field not in ("beam_length", "half_track", "hitch_offset", "wheel_radius"):
         raise ValueError(f"field={field!r} must be one of beam_length, half_track, hitch_offset, wheel_radius")
     lo, hi = (float(b) for b in bounds)
     if not lo < hi:
         raise ValueError(f"bounds={bounds!r} must be (low, high) with low < high")
+    if not isinstance(steps, int | np.integer) or steps < 0:
+        raise ValueError(f"steps={steps!r} must be an integer >= 0")
+    total = int(steps) + 1
 
     def evaluate(value):
         f = dataclasses.replace(formation, **{field: value})
-        res = time_optimal(f, track, limits, backend=backend, intervals=intervals)
+        res = time_optimal(f, track, limits, backend, spans=spans)
+        report(len(history) + 1, total)
         return f, float(res.duration), float(getattr(duration_gradient(res), field))
 
+    history = []
     value = float(np.clip(float(getattr(formation, field)), lo, hi))
     best = evaluate(value)
-    history = [(value, best[1], best[2])]
+    history.append((value, best[1], best[2]))
     step = step_size * (hi - lo)
     for _ in range(int(steps)):
         trial = float(np.clip(value - step * np.sign(best[2]), lo, hi))
@@ -378,7 +488,6 @@ def design(
             value, best = trial, candidate
         else:
             step /= 2
+    if len(history) < total:
+        report(total, total)  # stopped early at a bound: the loop is done
     return best[0], history
-
-
-from jaxbeam.tracking import TrackingResult, fixed_time  # noqa: E402  (public here; defined beside its model)
