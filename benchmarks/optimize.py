@@ -1,5 +1,5 @@
 """Time-optimal profiles: duration and solve time per backend vs toppra, same process, over a grid of limits;
-CasADi at 500 intervals; batched optax over 256 formations vs 256 sequential toppra solves.
+CasADi at 500 spans; batched optax over 256 formations vs 256 sequential toppra solves.
 
 Solver set-up (CasADi's symbolic NLP build, XLA compilation) is reported apart from solve time.
 Run: ``python benchmarks/optimize.py [--batch 256] [--cpu-devices N] [--repeats 5]``. Prints JSON. The batched
@@ -50,18 +50,19 @@ def toppra_solve(table, limits, grid=500):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--batch", type=int, default=256)
-    parser.add_argument("--intervals", type=int, default=200)
+    parser.add_argument("--spans", "--intervals", type=int, default=200, dest="spans", help="spline spans")
     parser.add_argument("--cpu-devices", type=int, default=os.cpu_count() or 1, help="XLA CPU devices (batch)")
     parser.add_argument("--repeats", type=int, default=5, help="alternating batch timings (medians reported)")
     args = parser.parse_args(argv)
     track = jb.corner_track()
     f = jb.Formation()
     table = path_table(f, track)
-    out = {"benchmark": "optimize", **device_info(), "intervals": args.intervals, "grid": []}
+    # the JSON keys keep the names of the recorded runs in docs/benchmark_optimize*.json ("intervals" = spans)
+    out = {"benchmark": "optimize", **device_info(), "intervals": args.spans, "grid": []}
     warm = {}
     for backend in ("casadi", "optax"):  # set-up: build / compile once
         t0 = time.perf_counter()
-        opt.time_optimal(f, track, jb.WheelLimits(10.0, 20.0), backend=backend, intervals=args.intervals)
+        opt.time_optimal(f, track, jb.WheelLimits(10.0, 20.0), backend=backend, spans=args.spans)
         warm[backend] = time.perf_counter() - t0
     out["first_call_s"] = warm
     for rate in (6.0, 10.0, 14.0):
@@ -70,27 +71,27 @@ def main(argv=None):
             row = {"max_rate": rate, "max_accel": accel}
             row["toppra_s"], row["toppra_solve_s"] = toppra_solve(table, limits)
             for backend in ("casadi", "optax"):
-                res = opt.time_optimal(f, track, limits, backend=backend, intervals=args.intervals)
+                res = opt.time_optimal(f, track, limits, backend=backend, spans=args.spans)
                 row[f"{backend}_s"], row[f"{backend}_solve_s"] = float(res.duration), res.solve_time_s
                 row[f"{backend}_over_toppra"] = float(res.duration) / row["toppra_s"] - 1
             out["grid"].append(row)
     limits = jb.WheelLimits(10.0, 20.0)
-    opt.time_optimal(f, track, limits, backend="casadi", intervals=500)  # build the 500-interval NLP
-    res = opt.time_optimal(f, track, limits, backend="casadi", intervals=500)
+    opt.time_optimal(f, track, limits, backend="casadi", spans=500)  # build the 500-span NLP
+    res = opt.time_optimal(f, track, limits, backend="casadi", spans=500)
     out["casadi_500_intervals"] = {"solve_s": res.solve_time_s, "duration_s": float(res.duration), "target_s": 2.0}
     hs = np.linspace(0.05, 0.3, args.batch)
     fs = jb.stack([jb.Formation(hitch_offset=h) for h in hs])
     batch_tables = path_table(fs, track)
     tables = [jax.tree.map(lambda x, i=i: x[i], batch_tables) for i in range(args.batch)]
     t0 = time.perf_counter()
-    opt.time_optimal(jb.stack([jb.Formation()] * args.batch), track, limits, backend="optax", intervals=args.intervals)
+    opt.time_optimal(jb.stack([jb.Formation()] * args.batch), track, limits, backend="optax", spans=args.spans)
     first = time.perf_counter() - t0
     runs = []  # alternate the two, so that the machine's drifting load falls on both alike
     for _ in range(args.repeats):
         t0 = time.perf_counter()
         top = [toppra_solve(t, limits) for t in tables]
         toppra_s = time.perf_counter() - t0
-        res = opt.time_optimal(fs, track, limits, backend="optax", intervals=args.intervals)
+        res = opt.time_optimal(fs, track, limits, backend="optax", spans=args.spans)
         runs.append({"toppra_sequential_s": toppra_s, "optax_solve_s": res.solve_time_s})
     med = {k: float(np.median([r[k] for r in runs])) for k in runs[0]}
     out["batched"] = {

@@ -41,10 +41,10 @@ def main():
             row = {"track": track_name, "case": case}
             for backend in ("casadi", "optax"):
                 t0 = time.perf_counter()
-                res = opt.time_optimal(f, track, limits, backend=backend, intervals=120)
+                res = opt.time_optimal(f, track, limits, backend=backend, spans=120)
                 row[backend] = {
                     "duration_s": float(res.duration),
-                    "status": res.status,
+                    "status": str(res.status),
                     "max_violation": float(res.max_violation),
                     "wall_s": time.perf_counter() - t0,
                 }
