@@ -12,6 +12,13 @@ import jax.numpy as jnp
 import numpy as np
 
 
+def piece_index(knots, t):
+    """Index (t.shape) of the piece holding each time ``t``, clamped to the first / last piece. By comparison
+    with every knot: a few dozen knots cost less than a binary-search loop, and compile faster."""
+    k = jnp.searchsorted(knots, t, side="right", method="compare_all") - 1
+    return jnp.clip(k, 0, knots.shape[0] - 2)
+
+
 def evaluate(knots, coeffs, t, order: int):
     """Value and the first ``order`` time derivatives of the piecewise polynomial at times ``t`` (any shape).
 
@@ -23,9 +30,9 @@ def evaluate(knots, coeffs, t, order: int):
         A tuple of ``order + 1`` arrays, each ``t.shape + trailing``: p, ṗ, p̈, … (derivatives 0 outside).
     """
     t = jnp.asarray(t)
-    n_pieces, degree = coeffs.shape[0], coeffs.shape[1] - 1
+    degree = coeffs.shape[1] - 1
     trailing = coeffs.shape[2:]
-    k = jnp.clip(jnp.searchsorted(knots, t, side="right", method="compare_all") - 1, 0, n_pieces - 1)
+    k = piece_index(knots, t)
     span = knots[k + 1] - knots[k]
     span = jnp.where(span > 0, span, 1.0)
     inside = (t >= knots[0]) & (t <= knots[-1])

@@ -194,7 +194,7 @@ class SplineMotion(Motion):
 
     def progress(self, t):
         t = jnp.asarray(t)
-        k = jnp.clip(jnp.searchsorted(self.knots, t, side="right", method="compare_all") - 1, 0, self.knots.shape[0] - 2)
+        k = _piecewise.piece_index(self.knots, t)
         a = self.knots[k]
         b = jnp.clip(t, self.knots[0], self.knots[-1])
         return self.distance[k] + _distance(self.knots, self.coeffs, a, b), self.speed(t)
