@@ -43,3 +43,9 @@ def positive(name: str, value, what: str) -> float:
     if not np.isfinite(v) or v <= 0:
         raise ValueError(f"{name}={value!r} is invalid; give {what} (a finite number > 0)")
     return v
+
+
+def describe(value) -> str:
+    """A short description of a wrong argument for an error message: its repr when short, else its type."""
+    text = repr(value)
+    return text if len(text) <= 60 else f"a {type(value).__name__}"

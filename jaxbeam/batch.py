@@ -99,11 +99,11 @@ def sweep(
     if not isinstance(formations, Formation) or jnp.ndim(formations.beam_length) != 1:
         raise ValueError("formations must be a batched Formation with leading axis B (use jaxbeam.stack)")
     if not isinstance(track, Track):
-        raise ValueError(f"track={track!r} must be a jaxbeam Track (see jaxbeam.make_track)")
+        raise ValueError(f"track={_checks.describe(track)} must be a jaxbeam Track (see jaxbeam.make_track)")
     if not isinstance(profile, Profile):
-        raise ValueError(f"profile={profile!r} must be a jaxbeam Profile (see jaxbeam.speed_profile)")
+        raise ValueError(f"profile={_checks.describe(profile)} must be a jaxbeam Profile (see jaxbeam.speed_profile)")
     if limits is not None and not isinstance(limits, WheelLimits):
-        raise ValueError(f"limits={limits!r} must be a jaxbeam.WheelLimits or None")
+        raise ValueError(f"limits={_checks.describe(limits)} must be a jaxbeam.WheelLimits or None")
     b, n = formations.beam_length.shape[0], formations.n_robots
     profile_batched = jnp.ndim(profile.knots) == 2
     if profile_batched and profile.knots.shape[0] != b:

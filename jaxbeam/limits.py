@@ -13,7 +13,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxbeam._checks import positive
+from jaxbeam._checks import describe, positive
 
 __all__ = ["TracedLimits", "WheelLimits"]
 
@@ -66,7 +66,7 @@ class TracedLimits(NamedTuple):
         if isinstance(limits, TracedLimits):
             return limits
         if not isinstance(limits, WheelLimits):
-            raise ValueError(f"limits={limits!r} must be a jaxbeam.WheelLimits")
+            raise ValueError(f"limits={describe(limits)} must be a jaxbeam.WheelLimits")
         dtype = jnp.result_type(float) if dtype is None else dtype
         jerk = None if limits.max_jerk is None else jnp.asarray(limits.max_jerk, dtype)
         return cls(jnp.asarray(limits.max_rate, dtype), jnp.asarray(limits.max_accel, dtype), jerk)

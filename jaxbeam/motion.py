@@ -109,9 +109,11 @@ class PathMotion(Motion):
 
     def __post_init__(self):
         if not isinstance(self.track, Track):
-            raise ValueError(f"track={self.track!r} must be a jaxbeam Track (see jaxbeam.make_track)")
+            raise ValueError(f"track={_checks.describe(self.track)} must be a jaxbeam Track (see jaxbeam.make_track)")
         if not isinstance(self.profile, Profile):
-            raise ValueError(f"profile={self.profile!r} must be a jaxbeam Profile (see jaxbeam.speed_profile)")
+            raise ValueError(
+                f"profile={_checks.describe(self.profile)} must be a jaxbeam Profile (see jaxbeam.speed_profile)"
+            )
 
     @property
     def knot_times(self):
@@ -176,9 +178,7 @@ class SplineMotion(Motion):
         interior = _checks.as_float("interior", interior)
         if start.shape != (3,) or end.shape != (3,):
             raise ValueError(f"start and end must be poses (x_M, y_M, φ) of shape (3,); got {start.shape}, {end.shape}")
-        controls = jnp.concatenate(
-            [jnp.broadcast_to(start, (degree, 3)), interior, jnp.broadcast_to(end, (degree, 3))]
-        )
+        controls = jnp.concatenate([jnp.broadcast_to(start, (degree, 3)), interior, jnp.broadcast_to(end, (degree, 3))])
         return cls.from_controls(controls, duration, degree=degree)
 
     @property

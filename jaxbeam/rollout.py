@@ -265,11 +265,13 @@ def rollout(
     """
     dt = _checks.positive("dt", dt, "the time step in seconds")
     if not isinstance(formation, Formation):
-        raise ValueError(f"formation={formation!r} must be a jaxbeam Formation")
+        raise ValueError(f"formation={_checks.describe(formation)} must be a jaxbeam Formation")
     if jnp.ndim(formation.beam_length) != 0:
         raise ValueError("formation is a batch; rollout takes one formation (use jax.vmap or jb.sweep)")
     if not isinstance(motion, Motion):
-        raise ValueError(f"motion={motion!r} must be a jaxbeam Motion (jb.PathMotion or jb.SplineMotion)")
+        raise ValueError(
+            f"motion={_checks.describe(motion)} must be a jaxbeam Motion (jb.PathMotion or jb.SplineMotion)"
+        )
     integrator = resolve(integrator)
     n_steps = motion.n_steps(dt) if n_steps is None else count("n_steps", n_steps)
     beta_f0 = initial_angles(formation, beta_f0)
@@ -295,9 +297,7 @@ def simulate(
 ) -> Trajectory:
     """Shorthand for ``rollout(formation, PathMotion(track, profile), dt, ...)``: M along the track at the
     profile's speed, the beam tangent to it (paper Figs 3–7). Arguments as for :func:`rollout`."""
-    return rollout(
-        formation, PathMotion(track, profile), dt, n_steps=n_steps, beta_f0=beta_f0, integrator=integrator
-    )
+    return rollout(formation, PathMotion(track, profile), dt, n_steps=n_steps, beta_f0=beta_f0, integrator=integrator)
 
 
 @partial(jax.jit, static_argnames=("integrator",))

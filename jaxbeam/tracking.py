@@ -26,7 +26,7 @@ import numpy as np
 import optax
 
 from jaxbeam import _spline
-from jaxbeam._checks import positive
+from jaxbeam._checks import describe, positive
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam._status import Status
 from jaxbeam.formation import Formation
@@ -236,9 +236,9 @@ def _validate(formation, track, limits, optimal_profile, backend, options):
     if not isinstance(formation, Formation) or jnp.ndim(formation.beam_length) != 0:
         raise ValueError("formation must be one jaxbeam Formation (fixed_time solves one formation at a time)")
     if not isinstance(track, Track):
-        raise ValueError(f"track={track!r} must be a jaxbeam Track (see jaxbeam.make_track)")
+        raise ValueError(f"track={describe(track)} must be a jaxbeam Track (see jaxbeam.make_track)")
     if not isinstance(limits, WheelLimits):
-        raise ValueError(f"limits={limits!r} must be a jaxbeam.WheelLimits")
+        raise ValueError(f"limits={describe(limits)} must be a jaxbeam.WheelLimits")
     if not isinstance(optimal_profile, Profile) or np.ndim(optimal_profile.knots) != 1:
         raise ValueError(
             "optimal_profile must be one time-optimal jaxbeam Profile (jb.optimize.time_optimal(...).profile)"

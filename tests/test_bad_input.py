@@ -1,5 +1,5 @@
 """The bad-input matrix across the public API: one row per mistake, each with its exact error type and a
-message that names the argument. (The CLI and TOML mistakes: test_cli.py; optimiser options: test_optimize.py.)"""
+message that names the argument. (The CLI and TOML mistakes: test_cli.py.)"""
 
 import math
 
@@ -9,12 +9,29 @@ import numpy as np
 import pytest
 
 import jaxbeam as jb
+from jaxbeam import tracking
 
 F = jb.Formation()
 TRACK = jb.make_track([jb.Straight(0.5), jb.Corner(0.5, 1.0, 0.2)])
 PROF = jb.speed_profile(TRACK, 0.2, max_accel=0.2)
 BATCH = jb.stack([F, F])
+MOTION = jb.PathMotion(TRACK, PROF)
+L = jb.WheelLimits(5, 5)
 NAN, INF = math.nan, math.inf
+opt = jb.optimize
+
+
+def _deprecated(fn):
+    def call():
+        with pytest.warns(DeprecationWarning, match="spans"):
+            return fn()
+
+    return call
+
+
+def _tracking(**kwargs):
+    args = {"optimal_profile": PROF, **kwargs}
+    return tracking.fixed_time(F, TRACK, L, 1.0, **args)
 
 
 def _formation(**kwargs):
@@ -29,9 +46,9 @@ def _profile(**kwargs):
     return lambda: jb.speed_profile(TRACK, **{"peak_speed": 0.2, **kwargs})
 
 
-def _one_sample():
+def _one_sample(n=1):
     traj = jb.simulate(F, TRACK, PROF, dt=0.1)
-    return jax.tree.map(lambda x: x[:1], traj)
+    return jax.tree.map(lambda x: x[:n], traj)
 
 
 def _rows():
@@ -113,20 +130,133 @@ def _rows():
         ("sweep beta_f0 shape", lambda: jb.sweep(BATCH, TRACK, PROF, beta_f0=jnp.zeros((3, 2))), ValueError, "beta_f0"),
         ("sweep limits tuple", lambda: jb.sweep(BATCH, TRACK, PROF, limits=(1.0, 2.0)), ValueError, "limits"),
         ("emulate one sample", lambda: jb.emulate(F, _one_sample()), ValueError, "traj"),
-        ("limits rate 0", lambda: jb.WheelLimits(0.0, 1.0), ValueError, "max_rate"),
-        ("limits jerk negative", lambda: jb.WheelLimits(1.0, 1.0, -2.0), ValueError, "max_jerk"),
+        ("sweep track type", lambda: jb.sweep(BATCH, "corner", PROF), ValueError, "track="),
+        ("sweep profile type", lambda: jb.sweep(BATCH, TRACK, (0.2, 0.1)), ValueError, "profile="),
+        ("sweep chunk_size 0", lambda: jb.sweep(BATCH, TRACK, PROF, chunk_size=0), ValueError, "chunk_size=0"),
+        ("sweep n_steps fractional", lambda: jb.sweep(BATCH, TRACK, PROF, n_steps=2.5), ValueError, "n_steps=2.5"),
+        ("rollout motion type", lambda: jb.rollout(F, TRACK), ValueError, "motion=.*Motion"),
+        ("rollout formation type", lambda: jb.rollout("f", MOTION), ValueError, "formation="),
+        ("rollout batch", lambda: jb.rollout(BATCH, MOTION), ValueError, "batch"),
+        ("rollout n_steps 0", lambda: jb.rollout(F, MOTION, n_steps=0), ValueError, "n_steps=0"),
+        ("rollout n_steps bool", lambda: jb.rollout(F, MOTION, n_steps=True), ValueError, "n_steps=True"),
+        ("path motion track type", lambda: jb.PathMotion("corner", PROF), ValueError, "track="),
+        ("path motion profile type", lambda: jb.PathMotion(TRACK, 0.2), ValueError, "profile="),
         (
-            "optimize backend",
-            lambda: jb.optimize.time_optimal(F, TRACK, jb.WheelLimits(5, 5), backend="x"),
+            "spline controls too few",
+            lambda: jb.SplineMotion.from_controls(jnp.zeros((4, 3)), 1.0),
             ValueError,
-            "backend",
+            "controls",
         ),
         (
-            "optimize track type",
-            lambda: jb.optimize.time_optimal(F, "corner", jb.WheelLimits(5, 5)),
+            "spline controls width",
+            lambda: jb.SplineMotion.from_controls(jnp.zeros((9, 2)), 1.0),
             ValueError,
-            "track",
+            "controls",
         ),
+        (
+            "spline start shape",
+            lambda: jb.SplineMotion.rest_to_rest(z2, z3, jnp.zeros((2, 3)), 1.0),
+            ValueError,
+            "start",
+        ),
+        ("emulate not a trajectory", lambda: jb.emulate(F, {"t": z3}), ValueError, "traj="),
+        ("assess limits tuple", lambda: jb.assess(F, _one_sample(2), limits=(1.0, 2.0)), ValueError, "limits="),
+        ("limits max_rate zero", lambda: jb.WheelLimits(max_rate=0.0, max_accel=1.0), ValueError, "max_rate"),
+        ("limits max_accel negative", lambda: jb.WheelLimits(max_rate=1.0, max_accel=-1.0), ValueError, "max_accel"),
+        ("limits max_jerk zero", lambda: jb.WheelLimits(1.0, 1.0, max_jerk=0.0), ValueError, "max_jerk"),
+        ("limits max_jerk negative", lambda: jb.WheelLimits(1.0, 1.0, -2.0), ValueError, "max_jerk"),
+        ("limits max_rate nan", lambda: jb.WheelLimits(max_rate=NAN, max_accel=1.0), ValueError, "max_rate"),
+        ("optimize backend", lambda: opt.time_optimal(F, TRACK, L, backend="x"), ValueError, "backend"),
+        ("optimize track type", lambda: opt.time_optimal(F, "corner", L), ValueError, "Track"),
+        ("optimize limits type", lambda: opt.time_optimal(F, TRACK, (8.0, 12.0)), ValueError, "WheelLimits"),
+        ("optimize formation type", lambda: opt.time_optimal("f", TRACK, L), ValueError, "Formation"),
+        ("optimize spans too few", lambda: opt.time_optimal(F, TRACK, L, spans=3), ValueError, "spans"),
+        ("optimize spans not whole", lambda: opt.time_optimal(F, TRACK, L, spans=60.5), ValueError, "spans"),
+        (
+            "optimize spans and intervals",
+            lambda: opt.time_optimal(F, TRACK, L, spans=60, intervals=60),
+            ValueError,
+            "intervals",
+        ),
+        (
+            "optimize intervals too few",
+            _deprecated(lambda: opt.time_optimal(F, TRACK, L, intervals=3)),
+            ValueError,
+            "spans",
+        ),
+        ("optimize batch on casadi", lambda: opt.time_optimal(BATCH, TRACK, L, backend="casadi"), ValueError, "optax"),
+        (
+            "optimize points_per_span",
+            lambda: opt.time_optimal(F, TRACK, L, points_per_span=0),
+            ValueError,
+            "points_per_span",
+        ),
+        ("optimize table_points", lambda: opt.time_optimal(F, TRACK, L, table_points=2), ValueError, "table_points"),
+        ("optimize progress", lambda: opt.time_optimal(F, TRACK, L, progress="bar"), ValueError, "progress"),
+        (
+            "optimize options type",
+            lambda: opt.time_optimal(F, TRACK, L, options=[("max_iter", 3)]),
+            ValueError,
+            "options",
+        ),
+        (
+            "optimize optax option typo",
+            lambda: opt.time_optimal(F, TRACK, L, "optax", options={"max_step": 3}),
+            ValueError,
+            "max_step.*choose from",
+        ),
+        (
+            "optimize casadi option typo",
+            lambda: opt.time_optimal(F, TRACK, L, "casadi", options={"maxiter": 3}),
+            ValueError,
+            "maxiter.*choose from",
+        ),
+        ("optax chunk 0", lambda: opt.time_optimal(F, TRACK, L, "optax", options={"chunk": 0}), ValueError, "chunk"),
+        ("optax lr nan", lambda: opt.time_optimal(F, TRACK, L, "optax", options={"lr": NAN}), ValueError, "lr"),
+        (
+            "optax t_end above t_start",
+            lambda: opt.time_optimal(F, TRACK, L, "optax", options={"t_end": 1.0}),
+            ValueError,
+            "t_end",
+        ),
+        (
+            "optax active_points 0",
+            lambda: opt.time_optimal(F, TRACK, L, "optax", options={"active_points": 0}),
+            ValueError,
+            "active_points",
+        ),
+        (
+            "optax patience not whole",
+            lambda: opt.time_optimal(F, TRACK, L, "optax", options={"patience": 1.5}),
+            ValueError,
+            "patience",
+        ),
+        (
+            "optax max_steps negative",
+            lambda: opt.time_optimal(F, TRACK, L, "optax", options={"max_steps": -1}),
+            ValueError,
+            "max_steps",
+        ),
+        ("stretch not a result", lambda: opt.stretch("res", 1.0), ValueError, "OptimizeResult"),
+        ("duration_gradient not a result", lambda: opt.duration_gradient(None), ValueError, "OptimizeResult"),
+        ("design field", lambda: opt.design(F, TRACK, L, field="attach", bounds=(0, 1)), ValueError, "field"),
+        ("design bounds order", lambda: opt.design(F, TRACK, L, bounds=(0.3, 0.1)), ValueError, "bounds"),
+        ("design steps", lambda: opt.design(F, TRACK, L, bounds=(0.1, 0.3), steps=-1), ValueError, "steps"),
+        (
+            "design spans and intervals",
+            lambda: opt.design(F, TRACK, L, bounds=(0.1, 0.3), spans=60, intervals=60),
+            ValueError,
+            "intervals",
+        ),
+        ("design progress", lambda: opt.design(F, TRACK, L, bounds=(0.1, 0.3), progress=3), ValueError, "progress"),
+        ("fixed_time backend", lambda: opt.fixed_time(F, TRACK, L, 5.0, backend="scipy"), ValueError, "backend"),
+        ("fixed_time duration", lambda: opt.fixed_time(F, TRACK, L, -1.0), ValueError, "duration"),
+        ("fixed_time spans", lambda: opt.fixed_time(F, TRACK, L, 5.0, spans=2.5), ValueError, "spans"),
+        ("tracking profile type", lambda: _tracking(optimal_profile="fast"), ValueError, "optimal_profile"),
+        ("tracking n_steps 0", lambda: _tracking(n_steps=0), ValueError, "n_steps=0"),
+        ("tracking spans 0", lambda: _tracking(spans=0), ValueError, "spans=0"),
+        ("tracking option typo", lambda: _tracking(options={"outr": 3}), ValueError, "outr.*choose from"),
+        ("tracking casadi option", lambda: _tracking(backend="casadi", options={"lr": 0.1}), ValueError, "lr"),
     ]
 
 
