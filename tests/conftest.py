@@ -1,8 +1,15 @@
 """Strict test configuration: float64 numerics, deterministic hypothesis profile, shared jitted functions."""
 
 import os
+import pathlib
 
-import jax
+# A persistent XLA compilation cache shared by the test workers, the notebook kernels and the child processes the
+# tests start (all inherit the environment): most of the suite's time is compiling, and many programs repeat.
+_CACHE = pathlib.Path(__file__).resolve().parent.parent / ".jax_cache"
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(_CACHE))
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 

@@ -60,9 +60,3 @@ def test_profile_and_track_gradients_at_rest_and_joins():
         assert _finite(jax.grad(jax.grad(lambda t: prof.at(t)[0]))(t))
     for s in (0.0, float(track.s0[1]), float(track.length)):
         assert _finite(jax.grad(lambda s: jnp.sum(track.position(s)) + track.heading(s))(s))
-
-
-def test_duration_gradient_is_finite():
-    track = jb.make_track([jb.Straight(0.6), jb.Corner(0.5, 1.0, 0.2)])
-    res = jb.optimize.time_optimal(jb.Formation(), track, jb.WheelLimits(8.0, 12.0), spans=40)
-    assert _finite(jb.optimize.duration_gradient(res))

@@ -204,6 +204,8 @@ def test_duration_gradient_matches_finite_differences_of_casadi(formation, track
     fd = (duration(0.15 + h) - duration(0.15 - h)) / (2 * h)
     grad = opt.duration_gradient(solved["casadi"])
     np.testing.assert_allclose(float(grad.hitch_offset), fd, rtol=0.02, atol=1e-3)
+    # every partial finite, though the track's straights (κ = 0) are singular places of the path table's gradient
+    assert all(bool(jnp.all(jnp.isfinite(g))) for g in jax.tree.leaves(grad))
     fine = opt.time_optimal(formation, track, LIMITS, backend="optax", spans=2 * N)  # optax's is rougher on N
     np.testing.assert_allclose(float(opt.duration_gradient(fine).hitch_offset), fd, rtol=0.15, atol=5e-3)
 
