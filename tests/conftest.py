@@ -55,3 +55,11 @@ def short_course():
     """A short track (straight, a 69° left corner, straight) for cheap rollouts at dt = 0.05 s."""
     track = jb.make_track([jb.Straight(0.5), jb.Corner(0.6, 1.2, 0.3), jb.Straight(0.3)])
     return track, jb.speed_profile(track, 0.25, max_accel=0.2)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under pytest-xdist, a module's tests stay on one worker (they share its fixtures and compilations), except
+    the notebooks, which have none and are the longest tests: each may run on whichever worker is free."""
+    for item in items:
+        if item.module.__name__.rsplit(".", 1)[-1] != "test_notebooks":
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))

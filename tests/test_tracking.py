@@ -10,7 +10,7 @@ from jaxbeam import optimize as opt
 from jaxbeam import tracking
 
 LIMITS = jb.WheelLimits(10.0, 20.0)
-SPANS, N_STEPS = 16, 100  # small shapes: one compilation each for the optax and the CasADi problem
+SPANS, N_STEPS = 16, 60  # small shapes: one compilation each for the optax and the CasADi problem
 
 
 @pytest.fixture(scope="module")
