@@ -8,8 +8,25 @@ its end value and every derivative is zero: the thing described is at rest there
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
+
+
+def end_time(knots, what: str) -> float:
+    """The last knot (the longest, for a batch) as a Python float, read with numpy from concrete knots: no
+    operation is staged, so a profile or motion closed over inside ``jit``/``vmap`` still knows when it ends.
+
+    Raises:
+        ValueError: the knots are traced (``what`` is an argument of jit/vmap); the fix is to pass ``n_steps``.
+    """
+    try:
+        return float(np.max(np.asarray(knots)[..., -1]))
+    except jax.errors.TracerArrayConversionError as err:
+        raise ValueError(
+            f"the {what} is traced (an argument of jit/vmap), so its duration is unknown at trace time; "
+            f"close over a concrete {what} or pass n_steps explicitly"
+        ) from err
 
 
 def piece_index(knots, t):

@@ -74,13 +74,7 @@ class Motion:
         Raises:
             ValueError: the motion is traced (an argument of ``jit``/``vmap``); pass ``n_steps`` instead.
         """
-        try:
-            return float(np.max(np.asarray(self.knot_times)[..., -1]))
-        except jax.errors.TracerArrayConversionError as err:
-            raise ValueError(
-                "the motion is traced (an argument of jit/vmap), so its duration is unknown at trace time; "
-                "close over a concrete motion or pass n_steps explicitly"
-            ) from err
+        return _piecewise.end_time(self.knot_times, "motion")
 
     def n_steps(self, dt: float) -> int:
         """Steps of ``dt`` seconds that cover the duration (a static Python int)."""

@@ -46,13 +46,7 @@ class Profile:
         Read from the concrete knots without staging any operation, so a profile closed over inside ``jit`` or
         ``vmap`` still knows its duration. Raises ``ValueError`` for a traced profile (pass ``n_steps`` instead).
         """
-        try:
-            return float(np.max(np.asarray(self.knots)[..., -1]))
-        except jax.errors.TracerArrayConversionError as err:
-            raise ValueError(
-                "the profile is traced (an argument of jit/vmap), so its duration is unknown at trace time; "
-                "close over a concrete profile or pass n_steps explicitly"
-            ) from err
+        return _piecewise.end_time(self.knots, "profile")
 
     @property
     def distance(self):
