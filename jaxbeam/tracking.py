@@ -17,7 +17,6 @@ computes it and calls :func:`fixed_time` here.
 from __future__ import annotations
 
 import dataclasses
-from functools import partial
 
 import casadi as ca
 import jax
@@ -117,9 +116,10 @@ class _Problem:
         return err / 1e-4, rows
 
 
-@partial(jax.jit, static_argnames=("outer", "inner"))
-def _solve_optax(problem, free0, *, outer, inner, lr):
-    """Augmented Lagrangian: ``outer`` multiplier updates, each after ``inner`` Adam steps."""
+@jax.jit
+def _solve_optax(problem, free0, outer, inner, lr):
+    """Augmented Lagrangian: ``outer`` multiplier updates, each after ``inner`` Adam steps (counts and rate are
+    traced: one compilation whatever the options)."""
     scale = jnp.mean(jnp.abs(free0 - problem.start)) + 1.0
 
     def parts(free):
@@ -133,19 +133,20 @@ def _solve_optax(problem, free0, *, outer, inner, lr):
     grad = jax.grad(augmented)
     opt = optax.adam(lr * scale)
 
-    def inner_step(state, _):
-        free, opt_state, lam, rho = state
-        updates, opt_state = opt.update(grad(free, lam, rho), opt_state, free)
-        return (optax.apply_updates(free, updates), opt_state, lam, rho), None
-
-    def outer_step(state, _):
+    def outer_step(_, state):
         free, lam, rho = state
-        (free, _, _, _), _ = jax.lax.scan(inner_step, (free, opt.init(free), lam, rho), None, length=inner)
+
+        def inner_step(_, inner_state):
+            free, opt_state = inner_state
+            updates, opt_state = opt.update(grad(free, lam, rho), opt_state, free)
+            return optax.apply_updates(free, updates), opt_state
+
+        free, _ = jax.lax.fori_loop(0, inner, inner_step, (free, opt.init(free)))
         _, rows = parts(free)
-        return (free, jnp.maximum(0.0, lam + rho * rows), jnp.minimum(rho * 3.0, 1e6)), None
+        return free, jnp.maximum(0.0, lam + rho * rows), jnp.minimum(rho * 3.0, 1e6)
 
     lam0 = jnp.zeros_like(parts(free0)[1])
-    (free, _, _), _ = jax.lax.scan(outer_step, (free0, lam0, jnp.asarray(10.0, free0.dtype)), None, length=outer)
+    free, _, _ = jax.lax.fori_loop(0, outer, outer_step, (free0, lam0, jnp.asarray(10.0, free0.dtype)))
     return free
 
 
@@ -198,24 +199,22 @@ def _solve_casadi(problem, free0, options):
     evaluate it and its Jacobian (forward-mode AD, one JVP per coefficient), with a limited-memory Hessian."""
     shape, n = free0.shape, free0.size
 
-    def objective(x):
-        return problem.parts(x.reshape(shape))[0]
+    def stacked(x):
+        err, rows = problem.parts(x.reshape(shape))
+        out = jnp.concatenate([err[None], rows])
+        return out, out
 
-    def rows(x):
-        g = problem.parts(x.reshape(shape))[1]
-        return g, g
-
-    # two compilations, each giving a value with its derivative; IPOPT asks for both at the same points
-    f_df = _LastPoint(jax.jit(jax.value_and_grad(objective)))
-    dg_g = _LastPoint(jax.jit(jax.jacfwd(rows, has_aux=True)))
-    m = int(dg_g(np.asarray(free0).ravel())[1].shape[0])
-    jac_f = _JaxCallback("df", n, 1, n, lambda x: f_df(x)[1].reshape(1, -1))
-    jac_g = _JaxCallback("dg", n, m, n, lambda x: dg_g(x)[0])
+    # one compilation gives the objective, the limit rows and all their derivatives (forward mode: one JVP per
+    # free coefficient, fewer than the rows); IPOPT asks for them at the same points
+    jac_value = _LastPoint(jax.jit(jax.jacfwd(stacked, has_aux=True)))
+    m = int(jac_value(np.asarray(free0).ravel())[1].shape[0]) - 1
+    jac_f = _JaxCallback("df", n, 1, n, lambda x: jac_value(x)[0][:1])
+    jac_g = _JaxCallback("dg", n, m, n, lambda x: jac_value(x)[0][1:])
     callbacks = [
         jac_f,
         jac_g,
-        _JaxCallback("f", n, 1, 1, lambda x: f_df(x)[0][None], jac_f),
-        _JaxCallback("g", n, m, 1, lambda x: dg_g(x)[1], jac_g),
+        _JaxCallback("f", n, 1, 1, lambda x: jac_value(x)[1][:1], jac_f),
+        _JaxCallback("g", n, m, 1, lambda x: jac_value(x)[1][1:], jac_g),
     ]
     x = ca.MX.sym("x", n)
     ipopt = {
@@ -307,7 +306,7 @@ def fixed_time(
         else:
             opts = {"outer": 8, "inner": 150, "lr": 0.003, **options}
             outer, inner, lr = int(opts["outer"]), int(opts["inner"]), float(opts["lr"])
-            free = _solve_optax(problem, jnp.asarray(free0), outer=outer, inner=inner, lr=lr)
+            free = _solve_optax(problem, jnp.asarray(free0), outer, inner, lr)
             raw = None
         motion = problem.motion(jnp.asarray(free))
         traj = problem.rollout(jnp.asarray(free))

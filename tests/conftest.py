@@ -57,9 +57,21 @@ def short_course():
     return track, jb.speed_profile(track, 0.25, max_accel=0.2)
 
 
+# The longest units first, so that two workers finish together (longest-processing-time-first scheduling):
+# notebook 04 and the tracking module take ~80 s each, everything else under ~40 s.
+_FIRST = ("test_notebook_runs[04", "test_tracking", "test_notebook_runs[02", "test_optimize", "test_notebook_runs[03")
+
+
 def pytest_collection_modifyitems(config, items):
     """Under pytest-xdist, a module's tests stay on one worker (they share its fixtures and compilations), except
-    the notebooks, which have none and are the longest tests: each may run on whichever worker is free."""
+    the notebooks, which have none and are the longest tests: each may run on whichever worker is free. The
+    longest units are handed out first."""
     for item in items:
         if item.module.__name__.rsplit(".", 1)[-1] != "test_notebooks":
             item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+
+    def rank(item):
+        name = f"{item.module.__name__.rsplit('.', 1)[-1]}::{item.name}"
+        return next((i for i, key in enumerate(_FIRST) if key in name), len(_FIRST))
+
+    items.sort(key=rank)  # stable: collection order within a unit and among the rest
