@@ -84,9 +84,11 @@ def interpolate(cells, ds, s):
 def unit_speed_profile(length) -> Profile:
     """s(t) = t on [0, length]: a profile whose 'time' is arc length (speed 1 m/s).
 
-    The end is padded by 1e-9 relative so that the last station, n·ds, lies inside despite rounding.
+    The end is padded by 16 ulp of the dtype so that the last station, n·ds, lies inside despite rounding (a
+    fixed 1e-9 is below float32's resolution: the last station then fell after the end, where the formation rests).
     """
-    length = jnp.asarray(length) * (1 + 1e-9)
+    length = jnp.asarray(length, jnp.result_type(length, float))
+    length = length * (1 + 16 * jnp.finfo(length.dtype).eps)
     zero = jnp.zeros_like(length)
     coeffs = jnp.stack([zero, length, zero, zero, zero, zero, zero])[None]
     return Profile(jnp.stack([zero, length]), coeffs)
