@@ -24,7 +24,7 @@ import numpy as np
 
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.formation import Formation
-from jaxbeam.limits import TracedLimits, WheelLimits
+from jaxbeam.limits import TOLERANCE, LimitReport, TracedLimits, WheelLimits, limit_report
 
 __all__ = ["JACKKNIFE_BOUND", "Assessment", "Metrics", "assess", "empty", "fold", "reduce", "sample_metrics"]
 
@@ -39,6 +39,7 @@ class Metrics:
     Attributes:
         peak_wheel_rate: max |α̇| over wheels and time, rad/s. peak_wheel_accel: max |α̈|, rad/s².
         peak_wheel_jerk: max |α⃛|, rad/s³ (NaN where jerks were not computed).
+        peak_speed: max path speed of M, m/s.
         peak_beta_f: max |β_f| wrapped to (−π, π], rad.
         max_drift: max distance of the FK-emulated M from the commanded M, m (NaN without an emulation).
         max_residual: max FK rigidity residual of the commanded wheel rates, m/s (NaN without an emulation).
@@ -53,6 +54,7 @@ class Metrics:
     peak_wheel_rate: jax.Array
     peak_wheel_accel: jax.Array
     peak_wheel_jerk: jax.Array
+    peak_speed: jax.Array
     peak_beta_f: jax.Array
     max_drift: jax.Array
     max_residual: jax.Array
@@ -69,6 +71,7 @@ REDUCTIONS = {
     "peak_wheel_rate": "max",
     "peak_wheel_accel": "max",
     "peak_wheel_jerk": "max",
+    "peak_speed": "max",
     "peak_beta_f": "max",
     "max_drift": "max",
     "max_residual": "max",
@@ -112,15 +115,22 @@ def sample_metrics(
     finite = jnp.all(jnp.isfinite(w)) & jnp.all(jnp.isfinite(acc)) & jnp.all(jnp.isfinite(beta))
     within = finite
     if limits is not None:
-        within = within & (peak_rate <= limits.max_rate) & (peak_accel <= limits.max_accel)
-        if limits.max_jerk is not None:
-            within = within & (peak_jerk <= limits.max_jerk)
+        # each limit that is set, with the report's tolerance (a profile touching its limit is within it)
+        for peak, bound in (
+            (peak_rate, limits.max_rate),
+            (peak_accel, limits.max_accel),
+            (peak_jerk, limits.max_jerk),
+            (jnp.abs(sample.speed), limits.max_speed),
+        ):
+            if bound is not None:
+                within = within & (peak <= bound * (1 + TOLERANCE))
     inf = jnp.full((), jnp.inf, peak_rate.dtype)
     nan = jnp.full((), jnp.nan, peak_rate.dtype)
     return Metrics(
         peak_wheel_rate=peak_rate,
         peak_wheel_accel=peak_accel,
         peak_wheel_jerk=peak_jerk,
+        peak_speed=jnp.abs(sample.speed),
         peak_beta_f=wrapped,
         max_drift=nan if emulated is None else emulated.drift,
         max_residual=nan if emulated is None else emulated.residual,
@@ -165,10 +175,11 @@ class Assessment:
     beta_bound: float
     finite: bool
     metrics: Metrics = dataclasses.field(repr=False, compare=False, default=None)
+    limits: LimitReport | None = dataclasses.field(repr=False, compare=False, default=None)
 
     def as_dict(self) -> dict:
         """The findings (without ``metrics``) as plain Python values."""
-        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "metrics"}
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("metrics", "limits")}
 
     def warnings(self) -> list[str]:
         """One sentence per problem found (empty when none)."""
@@ -184,6 +195,8 @@ class Assessment:
             out.append(
                 f"|β_f| exceeds {math.degrees(self.beta_bound):.0f}° at t = {self.jackknife_time:.2f} s (jackknife)"
             )
+        if self.limits is not None:
+            out.extend(self.limits.messages())
         return out
 
 
@@ -210,8 +223,10 @@ def assess(
 
     Args:
         formation: the geometry. traj: the trajectory. emulation: optional :class:`~jaxbeam.rollout.Emulation`
-            of it (fills ``max_drift`` / ``max_residual``). limits: optional :class:`WheelLimits` for
-            ``metrics.within_limits``. beta_bound: |β_f| bound of a jackknife, rad. speed_tol: m/s.
+            of it (fills ``max_drift`` / ``max_residual``). limits: optional :class:`WheelLimits`: fills
+            ``metrics.within_limits`` and ``limits`` (a :class:`~jaxbeam.limits.LimitReport`: which limit is
+            exceeded, where, by how much and why; its messages join ``warnings()``). beta_bound: |β_f| bound
+            of a jackknife, rad. speed_tol: m/s.
 
     Returns:
         An :class:`Assessment`; its ``metrics`` equal :func:`jaxbeam.sweep`'s for the same formation.
@@ -231,4 +246,51 @@ def assess(
         beta_bound=float(beta_bound),
         finite=bool(m.finite),
         metrics=m,
+        limits=None if limits is None else limit_report(formation, traj, limits),
     )
+
+
+def limit_summary(formations: Formation, metrics: Metrics, limits: WheelLimits) -> list[str]:
+    """Why the formations of a sweep do or do not keep ``limits``, in numbers: how many are within, and per limit
+    how many exceed it and the largest excess; when the speed of M alone needs more than ``max_rate`` on a
+    straight (every wheel turns at v/r there), that reason.
+
+    Args:
+        formations: the batch swept (leading axis B) or one formation. metrics: :func:`jaxbeam.sweep`'s result
+            for it (or an :class:`Assessment`'s ``metrics``). limits: the :class:`WheelLimits` swept against.
+
+    Returns:
+        Sentences, the first the count within limits (e.g. "0 of 66 formations keep every limit").
+    """
+    if not isinstance(limits, WheelLimits):
+        raise ValueError(f"limits={limits!r} must be a jaxbeam.WheelLimits")
+    finite = np.atleast_1d(np.asarray(metrics.finite, bool))
+    radius = np.broadcast_to(np.asarray(formations.wheel_radius, float), finite.shape)
+    peaks = {
+        "max_rate": metrics.peak_wheel_rate,
+        "max_accel": metrics.peak_wheel_accel,
+        "max_jerk": metrics.peak_wheel_jerk,
+        "max_speed": metrics.peak_speed,
+    }
+    units = {"max_rate": "rad/s", "max_accel": "rad/s²", "max_jerk": "rad/s³", "max_speed": "m/s"}
+    within, lines = finite.copy(), []
+    for name, value in limits.items():  # from the peaks: ``limits`` need not be the ones the sweep checked
+        ratio = np.atleast_1d(np.asarray(peaks[name], float)) / value
+        over = ~(ratio <= 1 + TOLERANCE)
+        within &= ~over
+        if over.any():
+            worst = float(np.nanmax(ratio)) if np.isfinite(ratio).any() else math.nan
+            excess = f"by up to {100 * (worst - 1):.1f}%"
+            lines.append(f"{int(over.sum())} exceed {name} = {value:g} {units[name]} ({excess})")
+    out = [f"{int(within.sum())} of {within.size} formations keep every limit", *lines]
+    speed = np.atleast_1d(np.asarray(metrics.peak_speed, float))
+    straight = speed / radius
+    if (straight > limits.max_rate * (1 + TOLERANCE)).any():
+        k = int(np.argmax(straight > limits.max_rate * (1 + TOLERANCE)))
+        count = int(np.sum(straight > limits.max_rate * (1 + TOLERANCE)))
+        out.append(
+            f"for {count} of them the speed of M alone, {speed[k]:.3g} m/s, needs v/r = {straight[k]:.3g} rad/s on "
+            f"every wheel on a straight (r = {radius[k]:g} m) while max_rate is {limits.max_rate:g}: lower the "
+            "peak speed or raise max_rate"
+        )
+    return out

@@ -20,6 +20,7 @@ Everything is written for one formation; ``jax.vmap`` it (or use :func:`jaxbeam.
 
 from __future__ import annotations
 
+import warnings
 from functools import partial
 
 import jax
@@ -31,6 +32,7 @@ from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.formation import Formation
 from jaxbeam.integrators import resolve
 from jaxbeam.kinematics import forward_kinematics, inverse_kinematics
+from jaxbeam.limits import LimitWarning, WheelLimits, limit_report
 from jaxbeam.motion import Motion, PathMotion
 from jaxbeam.profile import Profile
 from jaxbeam.track import Track
@@ -240,6 +242,7 @@ def rollout(
     n_steps: int | None = None,
     beta_f0=None,
     integrator="rk4",
+    limits: WheelLimits | None = None,
 ) -> Trajectory:
     """IK-driven rollout of one formation following a beam ``motion`` (jit/vmap/grad-able over its arguments).
 
@@ -252,6 +255,9 @@ def rollout(
             closed over inside ``jit``; a traced motion needs ``n_steps``).
         beta_f0: initial junction angles β_f (n,), rad; default 0 (robots along the beam).
         integrator: ``"rk4"`` (default), ``"heun"``, ``"euler"`` or an integrator object.
+        limits: optional :class:`~jaxbeam.limits.WheelLimits`: a :class:`~jaxbeam.limits.LimitWarning` names each
+            limit the rollout exceeds, where and why (:func:`~jaxbeam.limits.limit_report`). Needs concrete
+            values: under ``jit``/``vmap`` call ``jb.limit_report`` on the result instead.
 
     Returns:
         A :class:`Trajectory` with N = n_steps + 1 samples at t = 0, dt, …, n_steps·dt.
@@ -275,7 +281,23 @@ def rollout(
     integrator = resolve(integrator)
     n_steps = motion.n_steps(dt) if n_steps is None else count("n_steps", n_steps)
     beta_f0 = initial_angles(formation, beta_f0)
-    return rollout_steps(formation, motion, beta_f0, jnp.asarray(dt, beta_f0.dtype), n_steps, integrator)
+    if limits is not None and not isinstance(limits, WheelLimits):
+        raise ValueError(f"limits={_checks.describe(limits)} must be a jaxbeam.WheelLimits or None")
+    traj = rollout_steps(formation, motion, beta_f0, jnp.asarray(dt, beta_f0.dtype), n_steps, integrator)
+    if limits is not None:
+        _warn_limits(formation, traj, limits, stacklevel=3)
+    return traj
+
+
+def _warn_limits(formation, traj, limits, stacklevel):
+    """A :class:`~jaxbeam.limits.LimitWarning` per exceeded limit of a concrete trajectory."""
+    if isinstance(traj.t, jax.core.Tracer):
+        raise ValueError(
+            "limits= needs concrete values, but this rollout is traced (inside jit/vmap/grad): drop limits= there "
+            "and call jb.limit_report(formation, traj, limits) on the result"
+        )
+    for message in limit_report(formation, traj, limits).messages():
+        warnings.warn(message, LimitWarning, stacklevel=stacklevel)
 
 
 def count(name: str, value) -> int:
@@ -294,10 +316,26 @@ def simulate(
     beta_f0=None,
     n_steps: int | None = None,
     integrator="rk4",
+    limits: WheelLimits | None = None,
 ) -> Trajectory:
     """Shorthand for ``rollout(formation, PathMotion(track, profile), dt, ...)``: M along the track at the
-    profile's speed, the beam tangent to it (paper Figs 3–7). Arguments as for :func:`rollout`."""
-    return rollout(formation, PathMotion(track, profile), dt, n_steps=n_steps, beta_f0=beta_f0, integrator=integrator)
+    profile's speed, the beam tangent to it (paper Figs 3–7). Arguments as for :func:`rollout` (``limits``
+    warns of every limit exceeded, where and why).
+
+    Example:
+        >>> import jaxbeam as jb
+        >>> track = jb.make_track([jb.Straight(1.0)])
+        >>> traj = jb.simulate(jb.Formation(), track, jb.speed_profile(track, 0.3), 0.1, limits=jb.WheelLimits(4.0))
+        ... # doctest: +SKIP
+        LimitWarning: max_rate = 4 rad/s exceeded by 50.0% (peak 6 rad/s at t = ..., robot 1 wheel B): the speed of
+        M alone, 0.3 m/s, needs v/r = 6 rad/s on every wheel on a straight (r = 0.05 m); max_rate is 4: ...
+    """
+    if limits is not None and not isinstance(limits, WheelLimits):
+        raise ValueError(f"limits={_checks.describe(limits)} must be a jaxbeam.WheelLimits or None")
+    traj = rollout(formation, PathMotion(track, profile), dt, n_steps=n_steps, beta_f0=beta_f0, integrator=integrator)
+    if limits is not None:
+        _warn_limits(formation, traj, limits, stacklevel=3)
+    return traj
 
 
 @partial(jax.jit, static_argnames=("integrator",))
