@@ -120,7 +120,9 @@ def solve(table, basis, length, limits, c0, d0, options):
         m, p = basis.n_free, basis.tau.size
         s0 = np.clip(duration * basis.S @ c, 0.0, length)
         lbx = np.concatenate([np.zeros(m), [1e-6], np.zeros(p)])
-        ubx = np.concatenate([np.full(m + 1, np.inf), np.full(p, length)])
+        # a path-speed limit bounds the spline's coefficients: v is their convex combination, so v ≤ max_speed
+        top = np.inf if limits.max_speed is None else float(limits.max_speed)
+        ubx = np.concatenate([np.full(m, top), [np.inf], np.full(p, length)])
         lbx[m + p] = length  # the last check point is the track's end
         sol = solver(
             x0=np.concatenate([c, [duration], s0]),

@@ -50,6 +50,8 @@ def phase_plane(table, limits):
         return jnp.max(-reach - drift * b[:, None], 1) <= jnp.min(reach - drift * b[:, None], 1)
 
     cap = (limits.max_rate / jnp.maximum(jnp.max(jnp.abs(g), 1), tiny)) ** 2
+    if limits.max_speed is not None:
+        cap = jnp.minimum(cap, limits.max_speed**2)
     lo_b, hi_b = jnp.zeros_like(cap), cap
     for _ in range(24):  # the velocity-limit curve from the accelerations, below the rate cap
         mid = 0.5 * (lo_b + hi_b)

@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbeam import _spline
+from jaxbeam import _piecewise, _spline
 from jaxbeam.limits import TracedLimits
 from jaxbeam.path import interpolate, linear_cells
 
@@ -32,6 +32,7 @@ __all__ = [
     "dense_violation",
     "log_slowdowns",
     "point_violations",
+    "profile_violation",
     "time_scale",
     "weighted_rows",
     "wheel_derivatives",
@@ -129,9 +130,18 @@ def _checked(c, duration, table, basis, limits):
     return _maxima(jnp.asarray(c), duration, table, check_points(basis), TracedLimits.of(limits))
 
 
+def _speed_ratio(c, basis, limits) -> np.ndarray:
+    """|ṡ| / max_speed at ``basis``' check points (P,); zeros without a path-speed limit."""
+    if limits.max_speed is None:
+        return np.zeros(basis.tau.size)
+    return np.abs(basis.B0 @ np.asarray(c, float)) / float(limits.max_speed)
+
+
 def point_violations(c, duration, table, basis: _spline.SplineBasis, limits) -> np.ndarray:
-    """The largest excess |row| − 1 at each check point τ of ``basis`` (P,), > 0 where a limit is exceeded."""
-    return np.asarray(_checked(c, duration, table, basis, limits)[1])[: basis.tau.size]
+    """The largest excess |row| − 1 at each check point τ of ``basis`` (P,), > 0 where a limit is exceeded
+    (the path-speed limit included)."""
+    wheels = np.asarray(_checked(c, duration, table, basis, limits)[1])[: basis.tau.size]
+    return np.maximum(wheels, _speed_ratio(c, basis, limits) - 1.0)
 
 
 def time_scale(c, duration, table, basis: _spline.SplineBasis, limits, *, speed_up: bool = False):
@@ -139,6 +149,7 @@ def time_scale(c, duration, table, basis: _spline.SplineBasis, limits, *, speed_
     j/k³); with ``speed_up`` k may also be < 1, so that a limit is reached. Returns ``(c / k, duration · k, k)``."""
     ratios = np.asarray(_checked(c, duration, table, basis, limits)[0])
     k = max(float(r) ** (1.0 / (i + 1)) for i, r in enumerate(ratios))
+    k = max(k, float(np.max(_speed_ratio(c, basis, limits))))  # speeds scale by 1/k
     k = k if speed_up else max(1.0, k)
     return c / k, duration * k, k
 
@@ -165,7 +176,13 @@ def dense_violation(c, duration, tables, spans: int, limits):
 
 @partial(jax.jit, static_argnames=("dense",))
 def _dense_violation(c, duration, tables, dense, limits):
-    return jax.vmap(lambda ci, di, tab: jnp.max(constraint_rows(ci, di, tab, dense, limits)))(c, duration, tables)
+    def one(ci, di, tab):
+        worst = jnp.max(constraint_rows(ci, di, tab, dense, limits))
+        if limits.max_speed is not None:
+            worst = jnp.maximum(worst, jnp.max(jnp.abs(dense.device["B0"] @ ci)) / limits.max_speed - 1.0)
+        return worst
+
+    return jax.vmap(one)(c, duration, tables)
 
 
 class Gains(NamedTuple):
@@ -220,4 +237,35 @@ def log_slowdowns(c, gains: Gains, local, limits, length):
     logk = jnp.maximum(log(worst(0) / limits.max_rate), log(worst(1) / limits.max_accel) / 2)
     if j is not None:
         logk = jnp.maximum(logk, log(worst(2) / limits.max_jerk) / 3)
+    if limits.max_speed is not None:  # the path speed scales like the rates: k ≥ v / max_speed
+        logk = jnp.maximum(logk, log(jnp.abs(v) / limits.max_speed))
     return duration, logk
+
+
+@jax.jit
+def _profile_excess(knots, coeffs, table, limits, tau):
+    duration = knots[-1]
+    s, v, a, j = _piecewise.evaluate(knots, coeffs, tau * duration, 3)
+    kinds = (table.g, table.dg) if limits.max_jerk is None else (table.g, table.dg, table.ddg)
+    g, dg, *ddg = interpolate(tuple(linear_cells(k) for k in kinds), table.s[1] - table.s[0], s)
+    expand = (slice(None), None, None)
+    jerk_s = None if limits.max_jerk is None else j[expand]
+    rate, accel, jerk = wheel_derivatives(g, dg, ddg[0] if ddg else None, v[expand], a[expand], jerk_s)
+    worst = jnp.maximum(jnp.max(jnp.abs(rate)) / limits.max_rate, jnp.max(jnp.abs(accel)) / limits.max_accel)
+    if jerk is not None:
+        worst = jnp.maximum(worst, jnp.max(jnp.abs(jerk)) / limits.max_jerk)
+    if limits.max_speed is not None:
+        worst = jnp.maximum(worst, jnp.max(jnp.abs(v)) / limits.max_speed)
+    return worst - 1.0
+
+
+def profile_violation(profile, table, limits, spans: int):
+    """Largest relative limit excess of a returned :class:`~jaxbeam.profile.Profile` *as stored* — its own knots
+    and coefficients, in its own dtype — on 10 times a span, through the chain rule on ``table`` (in the same
+    dtype): the re-check that a float32 result holds in float32. A batched profile gives (B,)."""
+    tau = jnp.asarray(np.linspace(0.0, 1.0, 10 * spans + 1), profile.knots.dtype)
+    traced = TracedLimits.of(limits, profile.knots.dtype)
+    if profile.knots.ndim == 1:
+        return float(_profile_excess(profile.knots, profile.coeffs, table, traced, tau))
+    excess = jax.vmap(_profile_excess, in_axes=(0, 0, 0, None, None))
+    return np.asarray(excess(profile.knots, profile.coeffs, table, traced, tau))

@@ -39,11 +39,12 @@ from jaxbeam._time_scaling import (
     constraint_rows,
     dense_violation,
     point_violations,
+    profile_violation,
     time_scale,
     weighted_rows,
 )
 from jaxbeam.formation import Formation
-from jaxbeam.limits import WheelLimits
+from jaxbeam.limits import TOLERANCE, WheelLimits
 from jaxbeam.path import PathTable, path_table
 from jaxbeam.profile import Profile
 from jaxbeam.track import Track
@@ -109,7 +110,9 @@ class OptimizeResult:
             (N,) samples of the profile (s, m, m/s). profile: a :class:`~jaxbeam.profile.Profile` (batched for a
             batch). coeffs: spline coefficients c (M,). multipliers: CasADi's constraint multipliers in
             :func:`constraint_rows` order on ``problem.check_tau`` (``None`` for optax). max_violation: largest
-            relative excess over a limit on 10 points a span after time-scaling (≤ 0 when all hold). backend,
+            relative excess over a limit (the path-speed limit included) on 10 points a span after time-scaling,
+            of the spline and of the returned ``profile`` as stored, in its own dtype (≤ 0 when all hold; a float32
+            result is re-checked in float32). ``limits_hold`` says whether it is within round-off. backend,
             iterations, solve_time_s: bookkeeping. problem: the :class:`TimeOptimalProblem` solved.
     """
 
@@ -127,6 +130,13 @@ class OptimizeResult:
     iterations: int | np.ndarray
     solve_time_s: float
     problem: TimeOptimalProblem = dataclasses.field(repr=False)
+
+    @property
+    def limits_hold(self) -> bool | np.ndarray:
+        """True where the returned profile keeps every limit (``max_violation`` ≤ 0.1%), whatever the solver's
+        status: a profile stopped at an iteration cap but time-scaled onto the limits still holds them."""
+        held = np.asarray(self.max_violation) <= TOLERANCE  # NaN: False
+        return held if held.ndim else bool(held)
 
     @property
     def success(self) -> bool | np.ndarray:
@@ -211,6 +221,7 @@ def time_optimal(
     """
     spans = _spans(spans, intervals, 200)
     _validate(formation, track, limits, backend, options)
+    limits.require("max_accel", needed_by="time_optimal (without it the fastest profile jumps to full speed)")
     report = _check_progress(progress)
     options = dict(options or {})
     batched = jnp.ndim(formation.beam_length) == 1
@@ -255,6 +266,8 @@ def _solve_casadi(problem, table, options, report):
         )
     problem = dataclasses.replace(problem, check_tau=basis.tau)  # the refined points the multipliers belong to
     prof, t, s, v = _unbatch(*_profile_and_samples(problem.spans, c[None], np.array([duration])))
+    viol = max(viol, profile_violation(prof, table, problem.limits, problem.spans))
+    status, message = _in_dtype(status, message, viol, prof)
     report(3, len(STAGES))
     return OptimizeResult(duration, status, message, t, s, v, prof, c, lam, viol, "casadi", iters, elapsed, problem)
 
@@ -271,6 +284,9 @@ def _solve_optax(problem, table, opts, report):
     problem = dataclasses.replace(problem, t_end=float(opts["t_end"]))
     prof, t, s, v = _profile_and_samples(spans, c, duration)
     viol = np.asarray(dense_violation(jnp.asarray(c), jnp.asarray(duration), tables, spans, limits))
+    viol = np.maximum(viol, profile_violation(prof, tables, limits, spans))
+    checked = [_in_dtype(st, msg, x, prof) for st, msg, x in zip(status, message, viol, strict=True)]
+    status, message = tuple(c_[0] for c_ in checked), tuple(c_[1] for c_ in checked)
     elapsed = time.perf_counter() - t0
     report(3, len(STAGES))
     if batched:
@@ -292,6 +308,18 @@ def _profile_and_samples(spans, c, duration):
     t = np.linspace(0.0, 1.0, 4 * spans + 1)[None, :] * np.asarray(duration)[:, None]
     s, v = _profile_samples(prof, jnp.asarray(t))
     return prof, t, np.asarray(s), np.asarray(v)
+
+
+def _in_dtype(status, message, violation, profile):
+    """A converged status becomes LIMITS_VIOLATED when the returned profile, re-checked as stored in its own
+    dtype, exceeds a limit (e.g. float32 round-off near rest); the message says by how much and what to do."""
+    if status is Status.CONVERGED and violation > TOLERANCE:
+        dtype = np.dtype(profile.knots.dtype).name
+        return Status.LIMITS_VIOLATED, (
+            f"the returned profile, evaluated in {dtype}, exceeds a limit by {100 * violation:.2f}%: "
+            + ("enable float64 (jax.config.update('jax_enable_x64', True))" if dtype == "float32" else "raise spans")
+        )
+    return status, message
 
 
 def _unbatch(*batched):

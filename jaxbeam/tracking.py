@@ -110,10 +110,10 @@ class _Problem:
         """(objective, signed limit rows in [-1, 1] where the limits hold) of the commanded motion."""
         traj = self.rollout(free)
         err = jnp.mean(_squared_distance(traj.pose[:, :2], self.track_xy))
-        rows = jnp.concatenate(
-            [(traj.wheel_rates / self.limits.max_rate).ravel(), (traj.wheel_accel / self.limits.max_accel).ravel()]
-        )
-        return err / 1e-4, rows
+        rows = [(traj.wheel_rates / self.limits.max_rate).ravel(), (traj.wheel_accel / self.limits.max_accel).ravel()]
+        if self.limits.max_speed is not None:
+            rows.append(traj.speed / self.limits.max_speed)
+        return err / 1e-4, jnp.concatenate(rows)
 
 
 @jax.jit
@@ -238,6 +238,12 @@ def _validate(formation, track, limits, optimal_profile, backend, options):
         raise ValueError(f"track={describe(track)} must be a jaxbeam Track (see jaxbeam.make_track)")
     if not isinstance(limits, WheelLimits):
         raise ValueError(f"limits={describe(limits)} must be a jaxbeam.WheelLimits")
+    limits.require("max_accel", needed_by="fixed_time")
+    if limits.max_jerk is not None:
+        raise ValueError(
+            f"limits.max_jerk={limits.max_jerk:g}: fixed_time bounds wheel rates and accelerations only; give "
+            "jb.WheelLimits(max_rate, max_accel) (the commanded spline is C2, so its jerks stay finite)"
+        )
     if not isinstance(optimal_profile, Profile) or np.ndim(optimal_profile.knots) != 1:
         raise ValueError(
             "optimal_profile must be one time-optimal jaxbeam Profile (jb.optimize.time_optimal(...).profile)"
@@ -312,7 +318,10 @@ def fixed_time(
         traj = problem.rollout(jnp.asarray(free))
         err = np.sqrt(np.asarray(_squared_distance(traj.pose[:, :2], track_xy)))
     w, w_dot = np.asarray(traj.wheel_rates), np.asarray(traj.wheel_accel)
-    viol = float(max(np.max(np.abs(w)) / limits.max_rate, np.max(np.abs(w_dot)) / limits.max_accel) - 1)
+    ratios = [np.max(np.abs(w)) / limits.max_rate, np.max(np.abs(w_dot)) / limits.max_accel]
+    if limits.max_speed is not None:
+        ratios.append(np.max(np.abs(np.asarray(traj.speed))) / limits.max_speed)
+    viol = float(max(ratios) - 1)
     status, message = _outcome(duration, t_min, raw, viol, float(err.max()))
     return TrackingResult(
         duration=duration,

@@ -16,7 +16,7 @@ import pytest
 
 import jaxbeam as jb
 from jaxbeam import optimize as opt
-from jaxbeam._time_scaling import wheel_derivatives
+from jaxbeam._time_scaling import profile_violation, wheel_derivatives
 from jaxbeam.path import path_table, toppra_lower_bound
 
 LIMITS = jb.WheelLimits(max_rate=8.0, max_accel=12.0)
@@ -61,8 +61,7 @@ def multi_device_child(request):
         proc.communicate()
 
 
-@pytest.fixture(scope="module")
-def track():
+def _track():
     return jb.make_track(
         [
             jb.Straight(0.8),
@@ -74,9 +73,18 @@ def track():
     )
 
 
+def _formation():
+    return jb.Formation(beam_length=1.2, half_track=0.1, hitch_offset=0.15, wheel_radius=0.05)
+
+
+@pytest.fixture(scope="module")
+def track():
+    return _track()
+
+
 @pytest.fixture(scope="module")
 def formation():
-    return jb.Formation(beam_length=1.2, half_track=0.1, hitch_offset=0.15, wheel_radius=0.05)
+    return _formation()
 
 
 @pytest.fixture(scope="module")
@@ -163,16 +171,58 @@ def test_backends_agree_where_acceleration_is_forced():
     assert bound * (1 - 1e-3) <= float(res["casadi"].duration) <= bound * 1.02
 
 
-def test_jerk_limit_slows_and_holds(formation, track, solved):
-    limits = jb.WheelLimits(8.0, 12.0, max_jerk=40.0)
-    res = opt.time_optimal(formation, track, limits, backend="casadi", spans=N)
-    assert res.status is opt.Status.CONVERGED, res.message
-    assert float(res.duration) > float(solved["casadi"].duration)
-    traj = jb.simulate(formation, track, res.profile, dt=float(res.duration) / NS, n_steps=NS)
-    assert _max_abs(traj.wheel_jerk) <= 40.0 * 1.01
-    other = opt.time_optimal(formation, track, limits, backend="optax", spans=N)  # jerk is not in its start
-    assert other.status is opt.Status.CONVERGED, other.message
-    assert abs(float(other.duration) / float(res.duration) - 1) < 0.01
+EVERY = jb.WheelLimits(8.0, 12.0, max_jerk=40.0, max_speed=0.3)  # every kind of limit at once
+
+
+@pytest.fixture(scope="module")
+def every_limit():
+    """Both backends under every limit, solved in float64 and (the Python default) float32, each with its
+    re-simulation in its own dtype: {(dtype, backend): (result, trajectory)}."""
+    out = {}
+    for x64 in (True, False):
+        with jax.enable_x64(x64):
+            f, tr = _formation(), _track()  # built in this dtype
+            for backend in opt.BACKENDS:
+                res = opt.time_optimal(f, tr, EVERY, backend=backend, spans=N)
+                traj = jb.simulate(f, tr, res.profile, dt=float(res.duration) / NS, n_steps=NS)
+                out["float64" if x64 else "float32", backend] = res, traj
+    return out
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+@pytest.mark.parametrize("backend", opt.BACKENDS)
+def test_every_limit_holds_when_re_simulated_in_the_result_dtype(every_limit, solved, dtype, backend):
+    """The float32 blocker of issue 13: a result must hold in the dtype it is returned in, re-simulated by the
+    model (not by the optimiser's own chain rule), within 1%, and a jerk or speed limit slows the profile."""
+    res, traj = every_limit[dtype, backend]
+    assert res.profile.knots.dtype == traj.wheel_rates.dtype == np.dtype(dtype)
+    assert res.status is opt.Status.CONVERGED and res.limits_hold, res.message
+    assert _max_abs(traj.wheel_rates) <= EVERY.max_rate * 1.01
+    assert _max_abs(traj.wheel_accel) <= EVERY.max_accel * 1.01
+    assert _max_abs(traj.wheel_jerk) <= EVERY.max_jerk * 1.01
+    assert _max_abs(traj.speed) <= EVERY.max_speed * 1.01
+    assert _max_abs(traj.speed) >= EVERY.max_speed * 0.99  # the speed limit is reached, not just respected
+    assert float(res.duration) > float(solved["casadi"].duration) * 1.01
+
+
+def test_every_limit_backends_and_dtypes_agree(every_limit):
+    durations = {key: float(res.duration) for key, (res, _) in every_limit.items()}
+    reference = durations["float64", "casadi"]
+    for key, value in durations.items():
+        assert value == pytest.approx(reference, rel=2e-3 if key[1] == "optax" else 1e-3), key
+
+
+def test_the_dtype_re_check_reads_the_profile_as_stored(solved):
+    """The re-check evaluates the returned Profile itself (not the spline it came from): the same profile made
+    1% faster exceeds the rate limit by 1%, and a converged status then turns into LIMITS_VIOLATED."""
+    res = solved["casadi"]
+    faster = res.profile.retimed(0.99 * float(res.duration))
+    p = res.problem
+    assert profile_violation(res.profile, p.table(), p.limits, p.spans) <= 1e-6
+    excess = profile_violation(faster, p.table(), p.limits, p.spans)
+    assert excess == pytest.approx(1 / 0.99**2 - 1, rel=0.05)  # the acceleration limit binds: (1/0.99)² − 1
+    status, message = opt._in_dtype(opt.Status.CONVERGED, "IPOPT converged", excess, faster)
+    assert status is opt.Status.LIMITS_VIOLATED and "exceeds a limit by 2.0" in message
 
 
 def test_batched_optax_equals_per_formation(batch, track):
