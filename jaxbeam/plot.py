@@ -1,219 +1,550 @@
-"""Figures of the paper (Figs 3–8) and sweep heatmaps with matplotlib; every file written atomically.
+"""Figures of the paper (Figs 3–8), optimiser results and sweep heatmaps with matplotlib.
 
-Every figure is a bare `matplotlib.figure.Figure` (no pyplot state): saving picks the renderer from the file's
-suffix, so it works headless and under any backend, and importing this module never switches the user's backend.
+Every figure function returns ``(fig, ax)``: a bare :class:`matplotlib.figure.Figure` (no pyplot state, so it
+works headless and under any backend, and importing this module never switches the user's backend) or, given
+``ax=``, the user's own axes and ``ax.figure``. ``style=`` (a dict of rcParams or a matplotlib style name) is
+applied while the figure is drawn. Labels are mathtext (``$\\dot\\alpha_{B1}$``, ``$\\beta_{1f}$``); "Fig. N"
+appears only where the caller says the scenario is the paper's. The writers (:func:`save`, :func:`paper_figures`,
+:func:`optimisation_figures`, :func:`animate`) write every file atomically, as PNG, SVG or PDF at ``dpi``.
+
+Geometry drawn to scale: the beam as a 0.04 m wide bar of length l centred on M, each robot as an AmigoBot body
+(0.33 m × 0.279 m) centred on its axle centre A_i, its wheels (2r long, 0.025 m wide) at ∓l1 along the axle, the
+hitches H_i as dots. H_i and A_i come from the DH chain of :mod:`jaxbeam.dh` (eqs 1–4).
 """
 
 from __future__ import annotations
 
+import contextlib
+import numbers
 import shutil
+from collections.abc import Mapping
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
+import matplotlib
+import matplotlib.style
 import numpy as np
 from matplotlib import animation
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
+from PIL import Image
 
+from jaxbeam import dh
 from jaxbeam._io import atomic_path
 
-__all__ = ["animate", "heatmap", "optimisation_figures", "paper_figures"]
+__all__ = [
+    "animate",
+    "beam_rate",
+    "heatmap",
+    "junction_angles",
+    "optimisation_figures",
+    "paper_figures",
+    "save",
+    "speed",
+    "trajectory",
+    "wheel_rates",
+]
 
 BODY_LENGTH, BODY_WIDTH = 0.33, 0.279  # AmigoBot footprint, m
+BEAM_WIDTH = 0.04  # m, drawing only
+WHEEL_WIDTH = 0.025  # m, drawing only (the model's wheels are discs)
+FORMATS = ("png", "svg", "pdf")
+_LINE_SIZE, _PLAN_SIZE, _HEAT_SIZE = (6.4, 3.4), (6.4, 5.2), (6.4, 4.8)  # inches
+_METADATA = {"png": None, "svg": {"Date": None}, "pdf": {"CreationDate": None}}  # reproducible files
 
 
-def _axes(figsize, dpi=None):
-    """A pyplot-free figure with one axes (the pyplot defaults: rcParams dpi unless given)."""
-    fig = Figure(figsize=figsize, dpi=dpi)
-    return fig, fig.subplots()
+# --- arguments -------------------------------------------------------------------------------------------------
 
 
-def _save(fig, path):
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100, format=Path(path).suffix[1:])
-    return Path(path)
+def _check_fmt(fmt) -> str:
+    if fmt not in FORMATS:
+        raise ValueError(f"fmt={fmt!r} is not supported; give 'png', 'svg' or 'pdf'")
+    return fmt
 
 
-def _line_figure(t, series, ylabel, title, path):
-    fig, ax = _axes(figsize=(6, 3.2))
-    for label, y in series:
-        ax.plot(t, y, label=label)
-    ax.set_xlabel("t [s]")
+def _check_dpi(dpi) -> int:
+    if isinstance(dpi, bool) or not isinstance(dpi, numbers.Integral) or dpi <= 0:
+        raise ValueError(f"dpi={dpi!r} is invalid; give a positive whole number of dots per inch (default 200)")
+    return int(dpi)
+
+
+def _check_count(name: str, value, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise ValueError(f"{name}={value!r} is invalid; give a whole number >= {minimum}")
+    return int(value)
+
+
+def _style(style):
+    """A context applying ``style`` (None, a matplotlib style name or a dict of rcParams) while drawing."""
+    if style is None:
+        return contextlib.nullcontext()
+    if isinstance(style, str):
+        if style not in matplotlib.style.available and style != "default":
+            raise ValueError(f"style={style!r} is not a matplotlib style; give one of matplotlib.style.available")
+        return matplotlib.style.context(style)
+    if isinstance(style, Mapping):
+        bad = [k for k in style if k not in matplotlib.rcParams]
+        if bad:
+            raise ValueError(f"style has unknown rcParams {bad}; give keys of matplotlib.rcParams")
+        return matplotlib.rc_context(rc=dict(style))
+    raise ValueError(f"style={style!r} is invalid; give None, a matplotlib style name or a dict of rcParams")
+
+
+def _field(traj, name: str, who: str) -> np.ndarray:
+    if not hasattr(traj, name):
+        raise ValueError(f"{who}: traj has no {name!r}; give a jb.Trajectory (an Emulation holds poses only)")
+    return np.asarray(getattr(traj, name))
+
+
+def _axes(ax, figsize):
+    """``(fig, ax)``: the given axes and their figure, or a new pyplot-free figure with constrained layout."""
+    if ax is not None:
+        return ax.figure, ax
+    fig = Figure(figsize=figsize, layout="constrained")
+    return fig, fig.add_subplot()
+
+
+def _decorate(ax, xlabel, ylabel, title):
+    ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    if len(series) > 1:
-        ax.legend()
-    fig.tight_layout()
-    return _save(fig, path)
+    if title:
+        ax.set_title(title)
 
 
-def paper_figures(traj, out_dir, track=None):
-    """Writes Figs 3–7 (trajectory of M, speed of M, beam angular velocity, wheel rates per robot) as PNG.
+# --- geometry (from the DH chain) ------------------------------------------------------------------------------
+
+
+def _poses(formation, traj, who: str):
+    """pose (N, 3), beta_f (N, n) as numpy arrays, checked against ``formation``."""
+    pose, beta = _field(traj, "pose", who), _field(traj, "beta_f", who)
+    if pose.ndim != 2 or pose.shape[1] != 3 or beta.shape[:1] != pose.shape[:1] or beta.ndim != 2:
+        raise ValueError(f"{who}: traj has pose {pose.shape} and beta_f {beta.shape}; expected (N, 3) and (N, n)")
+    if formation is not None:
+        if formation.batch_shape != ():
+            raise ValueError(f"{who}: formation is a batch {formation.batch_shape}; give one formation")
+        if beta.shape[1] != formation.n_robots:
+            raise ValueError(
+                f"{who}: traj has {beta.shape[1]} junction angles but the formation {formation.n_robots} robots; "
+                "give the formation the trajectory was computed for"
+            )
+    return pose, beta
+
+
+@jax.jit
+def _frames(formation, pose, beta_f):
+    t_hitch = dh.compose(
+        dh.beam_frame(pose[:, None, :], formation.wheel_radius), dh.hitch_frame(beta_f, formation.attach)
+    )
+    t_axle = dh.compose(t_hitch, dh.axle_frame(formation.hitch_offset))
+
+    def pair(a, b):
+        return jnp.stack(jnp.broadcast_arrays(a, b), -1)
+
+    return pair(t_hitch[0][3], t_hitch[1][3]), pair(t_axle[0][3], t_axle[1][3]), pair(t_hitch[0][0], t_hitch[1][0])
+
+
+def _robot_frames(formation, pose, beta_f):
+    """Hitch H_i, axle centre A_i and heading e_i = (cos, sin)(φ + β_if) of every robot: each (N, n, 2), m.
+
+    H_i = M + attach_i·e_φ and A_i = H_i − l3·e_i, read off T_0-Hi and T_0-Ai of the DH chain (eqs 1–4), in
+    one compiled call per shape.
+    """
+    return tuple(np.asarray(a) for a in _frames(formation, jnp.asarray(pose), jnp.asarray(beta_f)))
+
+
+def _rectangle(centre, e, length, width):
+    """Corners (..., 4, 2) of a rectangle centred at ``centre`` (..., 2), long side along the unit ``e``."""
+    n = np.stack([-e[..., 1], e[..., 0]], -1)
+    signs = ((1, 1), (-1, 1), (-1, -1), (1, -1))
+    return np.stack([centre + a * length / 2 * e + b * width / 2 * n for a, b in signs], -2)
+
+
+def _shapes(formation, pose, hitch, axle, heading):
+    """Outlines at one sample: beam (4, 2), bodies (n, 4, 2), wheels (n, 2, 4, 2) (B at −l1, C at +l1)."""
+    e_beam = np.array([np.cos(pose[2]), np.sin(pose[2])])
+    beam = _rectangle(pose[:2], e_beam, float(formation.beam_length), BEAM_WIDTH)
+    bodies = _rectangle(axle, heading, BODY_LENGTH, BODY_WIDTH)
+    left = np.stack([-heading[:, 1], heading[:, 0]], -1)
+    l1, r = float(formation.half_track), float(formation.wheel_radius)
+    centres = axle[:, None, :] + np.array([-l1, l1])[None, :, None] * left[:, None, :]
+    wheels = _rectangle(centres, np.broadcast_to(heading[:, None, :], centres.shape), 2 * r, WHEEL_WIDTH)
+    return beam, bodies, wheels
+
+
+class _Snapshot:
+    """The patches of one formation pose (beam, bodies, wheels, hitch dots), movable with :meth:`pose`."""
+
+    def __init__(self, ax, n, alpha=0.35):
+        self.bodies = [
+            ax.add_patch(Polygon(np.zeros((4, 2)), fc=f"C{i}", ec=f"C{i}", alpha=alpha, zorder=3, gid="body"))
+            for i in range(n)
+        ]
+        self.wheels = [ax.add_patch(Polygon(np.zeros((4, 2)), fc="0.15", zorder=4, gid="wheel")) for _ in range(2 * n)]
+        self.beam = ax.add_patch(Polygon(np.zeros((4, 2)), fc="saddlebrown", alpha=0.85, zorder=5, gid="beam"))
+        (self.hitches,) = ax.plot([], [], "o", color="k", ms=3, zorder=6, gid="hitch")
+
+    def pose(self, beam, bodies, wheels, hitch):
+        self.beam.set_xy(beam)
+        for patch, xy in zip(self.bodies, bodies, strict=True):
+            patch.set_xy(xy)
+        for patch, xy in zip(self.wheels, wheels.reshape(-1, 4, 2), strict=True):
+            patch.set_xy(xy)
+        self.hitches.set_data(hitch[:, 0], hitch[:, 1])
+        return [self.beam, *self.bodies, *self.wheels, self.hitches]
+
+
+def _track_xy(track, samples=600):
+    return np.asarray(track.position(np.linspace(0.0, float(track.length), samples)))
+
+
+# --- figures ---------------------------------------------------------------------------------------------------
+
+
+def trajectory(formation, traj, *, track=None, snapshots: int = 5, ax=None, style=None, title=None):
+    """The plan view: the track, the path of M, each robot's own path and formation snapshots to scale.
+
+    Args:
+        formation: the :class:`~jaxbeam.Formation` (one, not a batch); ``None`` draws M's path only.
+        traj: a :class:`~jaxbeam.Trajectory` or :class:`~jaxbeam.Emulation` (pose (N, 3), beta_f (N, n)).
+        track: optional :class:`~jaxbeam.Track`, drawn as a wide grey band.
+        snapshots: formation poses drawn, evenly spaced in time from the first to the last sample (default 5;
+            0 draws none).
+        ax: axes to draw into (default: a new figure). style: rcParams dict or style name (default: none).
+        title: default "Trajectory of M and the robots"; "" for none.
 
     Returns:
-        The list of paths written.
+        ``(fig, ax)``. Path lines carry gid "path" (M first, then robot 1..n: their axle centres A_i, in m);
+        snapshot patches gid "beam", "body" and "wheel". Axes in metres, equal aspect.
+
+    Example:
+        >>> fig, ax = jb.plot.trajectory(f, traj, track=track, style={"font.size": 8})
+        >>> jb.plot.save(fig, "trajectory.pdf")  # doctest: +SKIP
     """
-    out = Path(out_dir)
-    t, pose = np.asarray(traj.t), np.asarray(traj.pose)
-    paths = []
-    fig, ax = _axes(figsize=(5, 4.5))
-    if track is not None:
-        xy = np.asarray(track.position(np.linspace(0, float(track.length), 600)))
-        ax.plot(xy[:, 0], xy[:, 1], color="0.8", lw=4, label="track")
-    ax.plot(pose[:, 0], pose[:, 1], label="M")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title("Fig. 3: trajectory of M")
-    ax.legend()
-    fig.tight_layout()
-    paths.append(_save(fig, out / "fig3_trajectory.png"))
-    paths.append(
-        _line_figure(t, [("v_M", np.asarray(traj.speed))], "v [m/s]", "Fig. 4: speed of M", out / "fig4_speed.png")
+    pose, beta = _poses(formation, traj, "trajectory")
+    snapshots = _check_count("snapshots", snapshots, 0)
+    with _style(style):
+        fig, ax = _axes(ax, _PLAN_SIZE)
+        if track is not None:
+            xy = _track_xy(track)
+            ax.plot(xy[:, 0], xy[:, 1], color="0.85", lw=6, solid_capstyle="butt", zorder=1, label="track")
+        ax.plot(pose[:, 0], pose[:, 1], color="k", lw=1.2, zorder=2, label="$M$", gid="path")
+        if formation is not None:
+            hitch, axle, heading = _robot_frames(formation, pose, beta)
+            for i in range(beta.shape[1]):
+                label = f"robot {i + 1} (axle centre $A_{{{i + 1}}}$)"
+                ax.plot(axle[:, i, 0], axle[:, i, 1], color=f"C{i}", lw=1.0, zorder=2, label=label, gid="path")
+            idx = np.unique(np.round(np.linspace(0, pose.shape[0] - 1, snapshots)).astype(int)) if snapshots else []
+            for k in idx:
+                _Snapshot(ax, beta.shape[1]).pose(*_shapes(formation, pose[k], hitch[k], axle[k], heading[k]), hitch[k])
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize="small")
+        _decorate(ax, "$x$ [m]", "$y$ [m]", "Trajectory of M and the robots" if title is None else title)
+    return fig, ax
+
+
+def _lines(t, series, *, ylabel, title, ax, style, hlines=()):
+    with _style(style):
+        fig, ax = _axes(ax, _LINE_SIZE)
+        for label, y in series:
+            ax.plot(t, y, label=label)
+        for value, label in hlines:
+            for sign in (1, -1) if value > 0 else (1,):
+                ax.axhline(sign * value, color="r", ls="--", lw=1, label=label if sign > 0 else None)
+        ax.grid(alpha=0.3)
+        if len(series) + len(hlines) > 1:
+            ax.legend(fontsize="small")
+        _decorate(ax, "$t$ [s]", ylabel, title)
+    return fig, ax
+
+
+def speed(traj, *, limit=None, ax=None, style=None, title=None):
+    """Speed of M over time (the paper's Fig. 4). ``limit``: an optional path-speed limit line, m/s.
+
+    Returns ``(fig, ax)``; ``title`` default "Speed of M" ("" for none); ``ax``/``style`` as for :func:`trajectory`.
+    """
+    hlines = [(float(limit), f"limit {float(limit):g} m/s")] if limit is not None else []
+    return _lines(
+        _field(traj, "t", "speed"),
+        [("$v_M$", _field(traj, "speed", "speed"))],
+        ylabel="$v_M$ [m/s]",
+        title="Speed of M" if title is None else title,
+        ax=ax,
+        style=style,
+        hlines=hlines,
     )
-    paths.append(
-        _line_figure(
-            t,
-            [("dφ/dt", np.asarray(traj.twist)[:, 2])],
-            "dφ/dt [rad/s]",
-            "Fig. 5: angular velocity of the beam",
-            out / "fig5_beam_angular_velocity.png",
+
+
+def beam_rate(traj, *, ax=None, style=None, title=None):
+    """Angular velocity φ̇ of the beam over time (the paper's Fig. 5). Returns ``(fig, ax)``.
+
+    ``title`` default "Angular velocity of the beam" ("" for none); ``ax``/``style`` as for :func:`trajectory`.
+    """
+    return _lines(
+        _field(traj, "t", "beam_rate"),
+        [(r"$\dot\varphi$", _field(traj, "twist", "beam_rate")[:, 2])],
+        ylabel=r"$\dot\varphi$ [rad/s]",
+        title="Angular velocity of the beam" if title is None else title,
+        ax=ax,
+        style=style,
+    )
+
+
+def wheel_rates(traj, robot: int = 0, *, limits=None, ax=None, style=None, title=None):
+    """Wheel rates α̇_Bi, α̇_Ci of one robot over time (the paper's Figs 6–7), rad/s.
+
+    Args:
+        traj: a :class:`~jaxbeam.Trajectory`. robot: 0-based index i − 1 (default 0, robot 1).
+        limits: an optional :class:`~jaxbeam.WheelLimits`; draws ±max_rate.
+        ax, style: as for :func:`trajectory`. title: default "Wheel rates of robot i"; "" for none.
+
+    Returns:
+        ``(fig, ax)``.
+    """
+    rates = _field(traj, "wheel_rates", "wheel_rates")
+    n = rates.shape[1]
+    if isinstance(robot, bool) or not isinstance(robot, numbers.Integral) or not 0 <= robot < n:
+        raise ValueError(f"wheel_rates: robot={robot!r} is invalid; give a 0-based index below {n} (robot 1 is 0)")
+    i = int(robot) + 1
+    series = [
+        (rf"$\dot\alpha_{{B{i}}}$ (wheel B)", rates[:, i - 1, 0]),
+        (rf"$\dot\alpha_{{C{i}}}$ (wheel C)", rates[:, i - 1, 1]),
+    ]
+    hlines = [(float(limits.max_rate), f"limit ±{float(limits.max_rate):g} rad/s")] if limits is not None else []
+    return _lines(
+        _field(traj, "t", "wheel_rates"),
+        series,
+        ylabel=r"$\dot\alpha$ [rad/s]",
+        title=f"Wheel rates of robot {i}" if title is None else title,
+        ax=ax,
+        style=style,
+        hlines=hlines,
+    )
+
+
+def junction_angles(traj, *, ax=None, style=None, title=None):
+    """Junction angles β_if of every robot over time, in degrees. Returns ``(fig, ax)``.
+
+    ``title`` default "Junction angles" ("" for none); ``ax``/``style`` as for :func:`trajectory`.
+    """
+    beta = np.degrees(_field(traj, "beta_f", "junction_angles"))
+    return _lines(
+        _field(traj, "t", "junction_angles"),
+        [(rf"$\beta_{{{i + 1}f}}$", beta[:, i]) for i in range(beta.shape[1])],
+        ylabel=r"$\beta_{if}$ [deg]",
+        title="Junction angles" if title is None else title,
+        ax=ax,
+        style=style,
+    )
+
+
+def heatmap(x, y, z, *, xlabel, ylabel, label, limit=None, limit_label=None, title=None, ax=None, style=None):
+    """A heatmap of ``z`` over the grid ``x`` × ``y`` with a colour bar; ``limit`` draws its labelled contour.
+
+    Args:
+        x: (nx,) column coordinates. y: (ny,) row coordinates. z: (ny, nx) values; NaN cells stay blank.
+        xlabel, ylabel: axis labels. label: the colour bar's label (the quantity and its unit).
+        limit: optional level drawn as a white contour labelled ``limit_label`` (default the number). When no
+            cell crosses it, a note says whether every value is above or below it.
+        title: default none. ax, style: as for :func:`trajectory`.
+
+    Returns:
+        ``(fig, ax)`` (the heatmap's axes; the colour bar has its own).
+    """
+    x, y, z = np.asarray(x, float), np.asarray(y, float), np.asarray(z, float)
+    if x.ndim != 1 or y.ndim != 1 or z.shape != (y.size, x.size):
+        raise ValueError(
+            f"heatmap: x {x.shape}, y {y.shape}, z {z.shape}; expected z of shape (len(y), len(x)) "
+            f"= {(y.size, x.size)} (rows follow y, columns follow x)"
         )
-    )
-    rates = np.asarray(traj.wheel_rates)
-    for i in range(rates.shape[1]):
-        names = {0: "fig6_wheel_rates_robot1.png", 1: "fig7_wheel_rates_robot2.png"}
-        name = names.get(i, f"wheel_rates_robot{i + 1}.png")
-        paths.append(
-            _line_figure(
-                t,
-                [(f"α̇_1{i + 1} (wheel B)", rates[:, i, 0]), (f"α̇_2{i + 1} (wheel C)", rates[:, i, 1])],
-                "α̇ [rad/s]",
-                f"Wheel rates of robot {i + 1}",
-                out / name,
+    with _style(style):
+        fig, ax = _axes(ax, _HEAT_SIZE)
+        mesh = ax.pcolormesh(x, y, np.ma.masked_invalid(z), shading="nearest", cmap="viridis")
+        fig.colorbar(mesh, ax=ax, label=label)
+        if limit is not None:
+            text = f"{float(limit):g}" if limit_label is None else limit_label
+            finite = z[np.isfinite(z)]
+            if finite.size and finite.min() < limit < finite.max() and min(x.size, y.size) > 1:
+                contour = ax.contour(x, y, z, levels=[float(limit)], colors="w", linewidths=1.5)
+                ax.clabel(contour, fmt=lambda _: text, fontsize="small")
+            else:
+                if not finite.size:
+                    where = "no finite values"
+                elif finite.min() >= limit:
+                    where = "every value at or above it"
+                elif finite.max() <= limit:
+                    where = "every value at or below it"
+                else:
+                    where = "crossed, on a grid too small for a contour"
+                box = {"fc": "k", "alpha": 0.5, "lw": 0}
+                ax.text(
+                    0.02, 0.97, f"{text}: {where}", transform=ax.transAxes, va="top", color="w", bbox=box, gid="limit"
+                )
+        _decorate(ax, xlabel, ylabel, title)
+    return fig, ax
+
+
+# --- writers ---------------------------------------------------------------------------------------------------
+
+
+def save(fig, path, *, dpi: int = 200) -> Path:
+    """Writes ``fig`` atomically to ``path``, its format from the suffix (.png, .svg or .pdf), at ``dpi``.
+
+    SVG and PDF carry no date, so the same figure gives the same bytes. Returns the path.
+    """
+    path = Path(path)
+    fmt = path.suffix[1:].lower()
+    if fmt not in FORMATS:
+        raise ValueError(f"save: path {str(path)!r} has suffix {path.suffix!r}; give a path ending .png, .svg or .pdf")
+    dpi = _check_dpi(dpi)
+    root = getattr(fig, "figure", fig)  # a SubFigure saves through its figure
+    rc = {"svg.hashsalt": "jaxbeam"} if matplotlib.rcParams["svg.hashsalt"] is None else {}
+    with atomic_path(path) as tmp, matplotlib.rc_context(rc):
+        root.savefig(tmp, dpi=dpi, format=fmt, metadata=_METADATA[fmt])
+    return path
+
+
+def paper_figures(traj, out_dir, *, formation=None, track=None, paper=False, fmt="png", dpi=200, style=None):
+    """Writes the trajectory, speed, beam rate, wheel rates per robot and junction angle figures.
+
+    Args:
+        traj: a :class:`~jaxbeam.Trajectory`. out_dir: an existing directory.
+        formation: draws the robots' paths and snapshots in the trajectory figure (default ``None``: M only).
+        track: drawn under the paths (default none).
+        paper: ``True`` only for the paper's own scenario: titles then carry "Fig. 3" … "Fig. 7" (default False).
+        fmt: "png" (default), "svg" or "pdf". dpi: dots per inch (default 200). style: as for :func:`trajectory`.
+
+    Returns:
+        The paths written: ``trajectory``, ``speed``, ``beam_rate``, ``wheel_rates_robot1`` … ``robotn``,
+        ``junction_angles``, each with the suffix ``.fmt``.
+    """
+    fmt, dpi, out = _check_fmt(fmt), _check_dpi(dpi), Path(out_dir)
+
+    def title(number, text):
+        return f"Fig. {number}: {text}" if paper and number else text[0].upper() + text[1:]
+
+    n = _field(traj, "wheel_rates", "paper_figures").shape[1]
+    figures = [
+        (
+            "trajectory",
+            trajectory(formation, traj, track=track, style=style, title=title(3, "trajectory of M and the robots")),
+        ),
+        ("speed", speed(traj, style=style, title=title(4, "speed of M"))),
+        ("beam_rate", beam_rate(traj, style=style, title=title(5, "angular velocity of the beam"))),
+    ]
+    for i in range(n):
+        number = 6 + i if n == 2 else None  # the paper's Figs 6 and 7 are its two robots
+        figures.append(
+            (
+                f"wheel_rates_robot{i + 1}",
+                wheel_rates(traj, i, style=style, title=title(number, f"wheel rates of robot {i + 1}")),
             )
         )
-    beta = np.degrees(np.asarray(traj.beta_f))
-    paths.append(
-        _line_figure(
-            t,
-            [(f"β_{i + 1}f", beta[:, i]) for i in range(beta.shape[1])],
-            "β_f [deg]",
-            "Junction angles",
-            out / "junction_angles.png",
-        )
-    )
+    figures.append(("junction_angles", junction_angles(traj, style=style)))
+    return [save(fig, out / f"{name}.{fmt}", dpi=dpi) for name, (fig, _) in figures]
+
+
+def optimisation_figures(traj, limits, out_dir, *, fmt="png", dpi=200, style=None):
+    """Writes the time-optimal speed of M and each robot's wheel rates against ±max_rate.
+
+    Args:
+        traj: the re-simulated :class:`~jaxbeam.Trajectory`. limits: the :class:`~jaxbeam.WheelLimits` used (a
+            ``max_speed`` on it, when present, is drawn on the speed figure). out_dir: an existing directory.
+        fmt, dpi, style: as for :func:`paper_figures`.
+
+    Returns:
+        The paths written: ``optimal_speed`` and ``optimal_wheel_rates_robot1`` … ``robotn``, suffix ``.fmt``.
+    """
+    fmt, dpi, out = _check_fmt(fmt), _check_dpi(dpi), Path(out_dir)
+    fig, _ = speed(traj, limit=getattr(limits, "max_speed", None), style=style, title="Time-optimal speed of M")
+    paths = [save(fig, out / f"optimal_speed.{fmt}", dpi=dpi)]
+    for i in range(_field(traj, "wheel_rates", "optimisation_figures").shape[1]):
+        heading = f"Robot {i + 1}: wheel rates and the limit ±{float(limits.max_rate):g} rad/s"
+        fig, _ = wheel_rates(traj, i, limits=limits, style=style, title=heading)
+        paths.append(save(fig, out / f"optimal_wheel_rates_robot{i + 1}.{fmt}", dpi=dpi))
     return paths
 
 
-def _robot_outline(formation, pose, beta_f, i):
-    phi = pose[2]
-    heading = phi + beta_f[i]
-    c, s = np.cos(phi), np.sin(phi)
-    hitch = pose[:2] + float(formation.attach[i]) * np.array([c, s])
-    e = np.array([np.cos(heading), np.sin(heading)])
-    n = np.array([-e[1], e[0]])
-    axle = hitch - float(formation.hitch_offset) * e
-    body = [axle + a * e * BODY_LENGTH / 2 + b * n * BODY_WIDTH / 2 for a, b in ((1, 1), (-1, 1), (-1, -1), (1, -1))]
-    r, l1 = float(formation.wheel_radius), float(formation.half_track)
-    wheels = []
-    for side in (-1, 1):  # B at -l1, C at +l1
-        centre = axle + side * l1 * n
-        wheels.append([centre + a * r * e + b * 0.012 * n for a, b in ((1, 1), (-1, 1), (-1, -1), (1, -1))])
-    return np.array(body), [np.array(w) for w in wheels], hitch
-
-
-def animate(formation, emulation, out_path, *, frames: int = 120, fps: int = 15, track=None, mp4: bool = True):
-    """Fig. 8: the emulator view (beam, robot bodies with wheels, hitch points, trace of M) as an animated GIF.
-
-    Also writes an MP4 beside it when ``mp4`` and ffmpeg is available. Returns the paths written.
-    """
-    pose, beta = np.asarray(emulation.pose), np.asarray(emulation.beta_f)
-    n = beta.shape[1]
-    idx = np.unique(np.linspace(0, pose.shape[0] - 1, max(2, frames)).astype(int))
-    attach = np.asarray(formation.attach)
-    pad = float(np.max(np.abs(attach))) + BODY_LENGTH
-    fig, ax = _axes(figsize=(5, 4.5), dpi=70)
-    ax.set_xlim(pose[:, 0].min() - pad, pose[:, 0].max() + pad)
-    ax.set_ylim(pose[:, 1].min() - pad, pose[:, 1].max() + pad)
-    ax.set_aspect("equal")
-    ax.set_title("Fig. 8: emulator (FK-driven)")
+def _emulator_scene(formation, emulation, *, track=None, width_px=960, dpi=100):
+    """The animation's figure (``width_px`` wide at ``dpi``) and ``draw(k)``, posing it at sample k."""
+    pose, beta = _poses(formation, emulation, "animate")
+    t = _field(emulation, "t", "animate")
+    hitch, axle, heading = _robot_frames(formation, pose, beta)
+    pad = float(np.max(np.abs(np.asarray(formation.attach)))) + BODY_LENGTH
+    lo, hi = pose[:, :2].min(0) - pad, pose[:, :2].max(0) + pad
+    aspect = float(np.clip((hi[1] - lo[1]) / (hi[0] - lo[0]), 0.5, 1.2))
+    width = (width_px + 0.5) / dpi  # the half pixel keeps int(width · dpi) == width_px
+    fig = Figure(figsize=(width, width * aspect), dpi=dpi, layout="constrained")
+    ax = fig.add_subplot()
     if track is not None:
-        xy = np.asarray(track.position(np.linspace(0, float(track.length), 400)))
-        ax.plot(xy[:, 0], xy[:, 1], color="0.85", lw=3)
-    (trace,) = ax.plot([], [], color="tab:red", lw=1)
-    (beam,) = ax.plot([], [], color="saddlebrown", lw=4)
-    (hitches,) = ax.plot([], [], "ko", ms=4)
-    bodies = [ax.add_patch(Polygon(np.zeros((4, 2)), closed=True, fc="tab:blue", alpha=0.5)) for _ in range(n)]
-    wheels = [ax.add_patch(Polygon(np.zeros((4, 2)), closed=True, fc="k")) for _ in range(2 * n)]
+        xy = _track_xy(track, 400)
+        ax.plot(xy[:, 0], xy[:, 1], color="0.85", lw=6, solid_capstyle="butt", zorder=1)
+    (trace,) = ax.plot([], [], color="tab:red", lw=1.2, zorder=2, label="trace of $M$")
+    scene = _Snapshot(ax, beta.shape[1], alpha=0.55)
+    stamp = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", family="monospace", gid="timestamp")
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize="small")
+    _decorate(ax, "$x$ [m]", "$y$ [m]", "Emulator: the wheel rates driven through the forward kinematics")
 
     def draw(k):
-        p = pose[k]
-        e = np.array([np.cos(p[2]), np.sin(p[2])])
-        ends = np.array([p[:2] + attach.max() * e, p[:2] + attach.min() * e])
-        beam.set_data(ends[:, 0], ends[:, 1])
         trace.set_data(pose[: k + 1, 0], pose[: k + 1, 1])
-        hs = []
-        for i in range(n):
-            body, wh, h = _robot_outline(formation, p, beta[k], i)
-            bodies[i].set_xy(body)
-            wheels[2 * i].set_xy(wh[0])
-            wheels[2 * i + 1].set_xy(wh[1])
-            hs.append(h)
-        hs = np.array(hs)
-        hitches.set_data(hs[:, 0], hs[:, 1])
-        return [trace, beam, hitches, *bodies, *wheels]
+        stamp.set_text(f"t = {float(t[k]):.1f} s")
+        shapes = _shapes(formation, pose[k], hitch[k], axle[k], heading[k])
+        return [trace, stamp, *scene.pose(*shapes, hitch[k])]
 
-    anim = animation.FuncAnimation(fig, draw, frames=idx, blit=False)
+    return fig, draw
+
+
+def animate(
+    formation,
+    emulation,
+    out_path,
+    *,
+    frames: int = 120,
+    fps: int = 15,
+    track=None,
+    mp4: bool = True,
+    width_px: int = 960,
+):
+    """The emulator view (the paper's Fig. 8) as an animated GIF, and an MP4 beside it when ffmpeg is available.
+
+    Beam, bodies and wheels to scale, hitch points, the trace of M, a time stamp "t = 12.3 s" per frame and axes
+    in metres; frames rendered with the Agg canvas of a bare figure.
+
+    Args:
+        formation: the :class:`~jaxbeam.Formation`. emulation: a :class:`~jaxbeam.Emulation` (or Trajectory).
+        out_path: the GIF's path. frames: frames, evenly spaced over the samples (default 120). fps: frames per
+            second (default 15). track: drawn under the formation (default none). mp4: also write
+            ``out_path.with_suffix(".mp4")`` when ffmpeg is on PATH (default True). width_px: the width in
+            pixels (default 960; the height follows the motion's extent).
+
+    Returns:
+        The paths written (the GIF, then the MP4 if any).
+    """
+    frames, fps = _check_count("frames", frames, 1), _check_count("fps", fps, 1)
+    width_px = _check_count("width_px", width_px, 100)
+    fig, draw = _emulator_scene(formation, emulation, track=track, width_px=width_px)
+    n_samples = _field(emulation, "pose", "animate").shape[0]
+    idx = np.unique(np.round(np.linspace(0, n_samples - 1, frames)).astype(int))
+    canvas = FigureCanvasAgg(fig)
+    images = []
+    for k in idx:
+        draw(k)
+        canvas.draw()
+        images.append(Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3]).quantize(colors=255))
     out_path = Path(out_path)
-    written = []
     with atomic_path(out_path) as tmp:
-        anim.save(tmp, writer=animation.PillowWriter(fps=fps))
-    written.append(out_path)
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)
+    written = [out_path]
     if mp4 and shutil.which("ffmpeg") and animation.writers.is_available("ffmpeg"):
+        anim = animation.FuncAnimation(fig, draw, frames=idx, blit=False)
         mp4_path = out_path.with_suffix(".mp4")
         with atomic_path(mp4_path) as tmp:
             anim.save(tmp, writer=animation.FFMpegWriter(fps=fps))
         written.append(mp4_path)
     return written
-
-
-def heatmap(x, y, z, out_path, *, xlabel, ylabel, title, limit=None):
-    """A heatmap of ``z`` (len(y), len(x)) over the grid ``x`` × ``y``; ``limit`` draws its contour."""
-    fig, ax = _axes(figsize=(5.5, 4.2))
-    z = np.asarray(z)
-    mesh = ax.pcolormesh(x, y, z, shading="nearest", cmap="viridis")
-    fig.colorbar(mesh, ax=ax, label=title)
-    if limit is not None and np.nanmin(z) < limit < np.nanmax(z):
-        ax.contour(x, y, z, levels=[limit], colors="w", linewidths=1.5)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    fig.tight_layout()
-    return _save(fig, out_path)
-
-
-def optimisation_figures(traj, limits, out_dir):
-    """Speed profile of M and wheel rates per robot with the limit lines. Returns the paths written."""
-    out = Path(out_dir)
-    t = np.asarray(traj.t)
-    paths = [
-        _line_figure(
-            t, [("v_M", np.asarray(traj.speed))], "v [m/s]", "Time-optimal speed of M", out / "optimal_speed.png"
-        )
-    ]
-    rates = np.asarray(traj.wheel_rates)
-    for i in range(rates.shape[1]):
-        fig, ax = _axes(figsize=(6, 3.2))
-        ax.plot(t, rates[:, i, 0], label="wheel B")
-        ax.plot(t, rates[:, i, 1], label="wheel C")
-        for sign in (-1, 1):
-            ax.axhline(sign * limits.max_rate, color="r", ls="--", lw=1)
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel("α̇ [rad/s]")
-        ax.set_title(f"Robot {i + 1}: wheel rates and the limit ±{limits.max_rate:g} rad/s")
-        ax.legend()
-        ax.grid(alpha=0.3)
-        fig.tight_layout()
-        paths.append(_save(fig, out / f"optimal_wheel_rates_robot{i + 1}.png"))
-    return paths

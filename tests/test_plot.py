@@ -1,14 +1,23 @@
-"""Figures: importing jaxbeam or jaxbeam.plot leaves the user's matplotlib backend alone, and every figure
-function writes its files (pyplot-free figures, so saving works under any backend and headless)."""
+"""Figures: every figure function returns ``(fig, ax)`` with the artists and data expected (the robots' paths
+against a hand-written hitch/axle formula, bodies and beam to scale), draws into given axes, renders mathtext
+without literal underscores, says "Fig." only for the paper scenario, writes PNG/SVG/PDF atomically, and the
+animation is a GIF at least 800 px wide with a time stamp; importing jaxbeam.plot leaves matplotlib's backend."""
 
 import os
+import re
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 from types import SimpleNamespace
 
+import matplotlib
 import numpy as np
 import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.text import Text
+from PIL import Image
 
 import jaxbeam as jb
 from jaxbeam import plot
@@ -23,7 +32,8 @@ import jaxbeam
 import jaxbeam.plot as plot
 after = matplotlib.get_backend()
 assert after == before, f"importing jaxbeam.plot switched the backend {{before!r}} -> {{after!r}}"
-plot.heatmap([0.0, 1.0], [0.0, 1.0], [[0.0, 1.0], [2.0, 3.0]], {out!r}, xlabel="x", ylabel="y", title="z")
+fig, ax = plot.heatmap([0.0, 1.0], [0.0, 1.0], [[0.0, 1.0], [2.0, 3.0]], xlabel="x", ylabel="y", label="z")
+plot.save(fig, {out!r})
 assert matplotlib.get_backend() == before, "saving a figure switched the backend"
 print(after)
 """
@@ -47,57 +57,265 @@ def test_import_keeps_the_backend_and_png_saves_under_it(tmp_path, select, env_b
     assert out.read_bytes().startswith(b"\x89PNG")
 
 
-def _small_run(n=2, steps=6):
-    """Trajectory-shaped data (no rollout needed): a slow left arc with wheel rates around 4 rad/s."""
-    t = np.linspace(0.0, 1.0, steps)
-    pose = np.stack([0.3 * t, 0.05 * t**2, 0.2 * t], -1)
-    rates = 4.0 + np.stack([np.stack([t, -t], -1) * (i + 1) for i in range(n)], 1)
+@pytest.fixture(scope="module")
+def run(short_course):
+    """A tiny real rollout (dt 0.2 s on the short course: 50 samples) and its emulation."""
+    track, profile = short_course
+    f = jb.Formation()
+    traj = jb.simulate(f, track, profile, dt=0.2)
+    return SimpleNamespace(f=f, track=track, traj=traj, emu=jb.emulate(f, traj))
+
+
+def _fake(n, steps=8):
+    """Trajectory-shaped data for n robots (no rollout): a slow left arc."""
+    t = np.linspace(0.0, 1.4, steps)
     return SimpleNamespace(
         t=t,
-        pose=pose,
-        speed=0.3 * np.sin(np.pi * t),
+        pose=np.stack([0.3 * t, 0.05 * t**2, 0.2 * t], -1),
+        speed=0.3 * np.sin(np.pi * t / 1.4),
         twist=np.stack([0.3 + 0 * t, 0.1 * t, 0.2 + 0 * t], -1),
-        wheel_rates=rates,
-        beta_f=0.05 * np.stack([t] * n, -1),
+        wheel_rates=4.0 + np.stack([np.stack([t, -t], -1) * (i + 1) for i in range(n)], 1),
+        beta_f=0.05 * np.stack([t * (i + 1) for i in range(n)], -1),
     )
 
 
-def _nonempty(paths, names):
-    assert sorted(p.name for p in paths) == sorted(names)
-    for p in paths:
-        assert p.stat().st_size > 0, p
-    assert not [p for p in paths[0].parent.iterdir() if p.name.startswith(".")]  # no temporaries left
+def _axle_centres(f, pose, beta):
+    """A_i = M + attach_i·(cos, sin)φ − l3·(cos, sin)(φ + β_if), written out by hand: (N, n, 2)."""
+    attach, l3 = np.asarray(f.attach), float(f.hitch_offset)
+    phi, heading = pose[:, 2:3], pose[:, 2:3] + beta
+    x = pose[:, 0:1] + attach * np.cos(phi) - l3 * np.cos(heading)
+    y = pose[:, 1:2] + attach * np.sin(phi) - l3 * np.sin(heading)
+    return np.stack([x, y], -1)
 
 
-def test_figure_functions_write_nonempty_files(tmp_path):
-    run = _small_run()
-    track = SimpleNamespace(length=0.4, position=lambda s: np.stack([s, 0 * s], -1))  # duck-typed: no jit here
-    for sub in ("paper", "opt", "heat", "anim"):
-        (tmp_path / sub).mkdir()
-    _nonempty(
-        plot.paper_figures(run, tmp_path / "paper", track=track),
-        [
-            "fig3_trajectory.png",
-            "fig4_speed.png",
-            "fig5_beam_angular_velocity.png",
-            "fig6_wheel_rates_robot1.png",
-            "fig7_wheel_rates_robot2.png",
-            "junction_angles.png",
-        ],
+def _by_gid(artists, gid):
+    return [a for a in artists if a.get_gid() == gid]
+
+
+def _sides(polygon):
+    xy = polygon.get_xy()[:4]
+    return np.linalg.norm(np.roll(xy, -1, 0) - xy, axis=1), xy.mean(0)
+
+
+def _texts(fig):
+    """Every non-empty rendered text of ``fig`` (drawn first, so ticks exist and mathtext is parsed)."""
+    FigureCanvasAgg(fig).draw()
+    return [t.get_text() for t in fig.findobj(Text) if t.get_visible() and t.get_text()]
+
+
+def _outside_mathtext(text):
+    return re.sub(r"\$[^$]*\$", "", text)
+
+
+def test_trajectory_draws_every_path_and_snapshots_to_scale(run):
+    f, traj = run.f, run.traj
+    pose, beta = np.asarray(traj.pose), np.asarray(traj.beta_f)
+    fig, ax = plot.trajectory(f, traj, track=run.track, snapshots=3)
+    assert isinstance(fig, Figure) and ax.figure is fig and fig.canvas.manager is None  # no pyplot figure
+    paths = _by_gid(ax.lines, "path")
+    assert len(paths) == f.n_robots + 1
+    np.testing.assert_allclose(np.column_stack(paths[0].get_data()), pose[:, :2])
+    axle = _axle_centres(f, pose, beta)
+    for i in range(f.n_robots):
+        np.testing.assert_allclose(np.column_stack(paths[i + 1].get_data()), axle[:, i], atol=1e-12)
+    bodies, beams = _by_gid(ax.patches, "body"), _by_gid(ax.patches, "beam")
+    assert (len(bodies), len(beams), len(_by_gid(ax.patches, "wheel"))) == (3 * 2, 3, 3 * 4)
+    snaps = [0, round((len(pose) - 1) / 2), len(pose) - 1]
+    for j, k in enumerate(snaps):
+        sides, centre = _sides(beams[j])
+        np.testing.assert_allclose(sides, [1.0, 0.04, 1.0, 0.04], atol=1e-12)
+        np.testing.assert_allclose(centre, pose[k, :2], atol=1e-12)
+        for i in range(2):
+            sides, centre = _sides(bodies[2 * j + i])
+            np.testing.assert_allclose(sides, [0.33, 0.279, 0.33, 0.279], atol=1e-12)  # AmigoBot footprint
+            np.testing.assert_allclose(centre, axle[k, i], atol=1e-12)
+    assert ax.get_aspect() == 1.0
+    assert ax.get_xlabel() == "$x$ [m]" and ax.get_ylabel() == "$y$ [m]"
+
+
+def test_trajectory_of_three_robots_and_of_m_alone():
+    f = jb.Formation(attach=[0.5, 0.0, -0.5])
+    run = _fake(3)
+    fig, ax = plot.trajectory(f, run, snapshots=2)
+    assert len(_by_gid(ax.lines, "path")) == 4
+    assert len(_by_gid(ax.patches, "body")) == 6
+    np.testing.assert_allclose(
+        np.column_stack(_by_gid(ax.lines, "path")[2].get_data()),
+        _axle_centres(f, run.pose, run.beta_f)[:, 1],
+        atol=1e-6,
     )
-    _nonempty(
-        plot.optimisation_figures(run, jb.WheelLimits(5.0, 10.0), tmp_path / "opt"),
-        ["optimal_speed.png", "optimal_wheel_rates_robot1.png", "optimal_wheel_rates_robot2.png"],
-    )
+    _, ax = plot.trajectory(None, run)
+    assert len(_by_gid(ax.lines, "path")) == 1 and not ax.patches
+    with pytest.raises(ValueError, match="3 junction angles but the formation 2 robots"):
+        plot.trajectory(jb.Formation(), run)
+    with pytest.raises(ValueError, match="snapshots=-1"):
+        plot.trajectory(f, run, snapshots=-1)
+
+
+def test_line_figures_plot_the_data_and_the_limits(run):
+    traj = run.traj
+    t = np.asarray(traj.t)
+    _, ax = plot.speed(traj)
+    np.testing.assert_allclose(ax.lines[0].get_ydata(), np.asarray(traj.speed))
+    np.testing.assert_allclose(ax.lines[0].get_xdata(), t)
+    _, ax = plot.beam_rate(traj)
+    np.testing.assert_allclose(ax.lines[0].get_ydata(), np.asarray(traj.twist)[:, 2])
+    _, ax = plot.junction_angles(traj)
+    for i, line in enumerate(ax.lines):
+        np.testing.assert_allclose(line.get_ydata(), np.degrees(np.asarray(traj.beta_f)[:, i]))
+    _, ax = plot.wheel_rates(traj, 1, limits=jb.WheelLimits(7.5, 20.0))
+    rates = np.asarray(traj.wheel_rates)
+    np.testing.assert_allclose(ax.lines[0].get_ydata(), rates[:, 1, 0])
+    np.testing.assert_allclose(ax.lines[1].get_ydata(), rates[:, 1, 1])
+    assert sorted(float(line.get_ydata()[0]) for line in ax.lines[2:]) == [-7.5, 7.5]
+    assert [line.get_label() for line in ax.lines[:2]] == [
+        r"$\dot\alpha_{B2}$ (wheel B)",
+        r"$\dot\alpha_{C2}$ (wheel C)",
+    ]
+    with pytest.raises(ValueError, match="robot=2"):
+        plot.wheel_rates(traj, 2)
+    with pytest.raises(ValueError, match="Emulation"):
+        plot.speed(run.emu)
+
+
+def test_every_function_draws_into_the_given_axes(run):
+    fig = Figure()
+    axes = fig.subplots(2, 3).ravel()
     x, y = np.linspace(0.05, 0.3, 3), np.linspace(0.06, 0.14, 2)
-    z = np.arange(6.0).reshape(2, 3)
-    heat = plot.heatmap(x, y, z, tmp_path / "heat" / "h.png", xlabel="l3", ylabel="l1", title="peak", limit=2.5)
-    _nonempty([heat], ["h.png"])
-    gif = plot.animate(jb.Formation(), run, tmp_path / "anim" / "emulator.gif", frames=3, fps=3, track=track, mp4=False)
-    _nonempty(gif, ["emulator.gif"])
-    assert gif[0].read_bytes()[:6] in (b"GIF87a", b"GIF89a")
+    calls = [
+        lambda ax: plot.trajectory(run.f, run.emu, ax=ax),  # an Emulation has poses too
+        lambda ax: plot.speed(run.traj, ax=ax),
+        lambda ax: plot.beam_rate(run.traj, ax=ax),
+        lambda ax: plot.wheel_rates(run.traj, ax=ax),
+        lambda ax: plot.junction_angles(run.traj, ax=ax),
+        lambda ax: plot.heatmap(x, y, np.arange(6.0).reshape(2, 3), xlabel="a", ylabel="b", label="c", ax=ax),
+    ]
+    for ax, call in zip(axes, calls, strict=True):
+        got_fig, got_ax = call(ax)
+        assert got_fig is fig and got_ax is ax
+        assert ax.lines or ax.collections
+    assert len(fig.axes) == 7  # six axes and the heatmap's colour bar, no new figure
 
 
-def test_three_robots_get_numbered_wheel_rate_figures(tmp_path):
-    paths = plot.paper_figures(_small_run(n=3), tmp_path)
-    assert "wheel_rates_robot3.png" in [p.name for p in paths]
+def test_heatmap_labels_its_limit_contour_and_colour_bar():
+    x, y = np.linspace(0.05, 0.3, 4), np.linspace(0.06, 0.14, 3)
+    z = np.arange(12.0).reshape(3, 4)
+    fig, ax = plot.heatmap(x, y, z, xlabel="a", ylabel="b", label="peak [rad/s]", limit=5.5, limit_label="lim 5.5")
+    assert fig.axes[1].get_ylabel() == "peak [rad/s]"
+    (contour,) = [c for c in ax.collections if hasattr(c, "levels")]
+    assert list(contour.levels) == [5.5]
+    assert "lim 5.5" in _texts(fig)
+    fig, ax = plot.heatmap(x, y, z, xlabel="a", ylabel="b", label="c", limit=50.0, title="T")
+    assert [t.get_text() for t in ax.texts if t.get_gid() == "limit"] == ["50: every value at or below it"]
+    assert ax.get_title() == "T"
+    with pytest.raises(ValueError, match=r"expected z of shape \(len\(y\), len\(x\)\) = \(3, 4\)"):
+        plot.heatmap(x, y, z.T, xlabel="a", ylabel="b", label="c")
+
+
+def _captured(monkeypatch, write=True):
+    """Figures that the writers hand to ``plot.save``, by file name (written too unless ``write`` is False)."""
+    figures, save = {}, plot.save
+
+    def capture(fig, path, **kw):
+        figures[os.path.basename(path)] = fig
+        return save(fig, path, **kw) if write else Path(path)
+
+    monkeypatch.setattr(plot, "save", capture)
+    return figures
+
+
+def test_text_is_mathtext_and_fig_numbers_only_for_the_paper(run, tmp_path, monkeypatch):
+    figures = _captured(monkeypatch, write=False)
+    plot.paper_figures(run.traj, tmp_path, formation=run.f, track=run.track)
+    assert not [k for k, fig in figures.items() if "Fig." in fig.axes[0].get_title()]
+    figures.clear()
+    plot.paper_figures(run.traj, tmp_path, formation=run.f, track=run.track, paper=True)
+    plot.optimisation_figures(run.traj, jb.WheelLimits(10.0, 20.0), tmp_path)
+    x, y = np.linspace(0.05, 0.3, 3), np.linspace(0.06, 0.14, 2)
+    figures["heatmap"] = plot.heatmap(
+        x, y, np.arange(6.0).reshape(2, 3), xlabel="hitch offset $l_3$ [m]", ylabel="half track $l_1$ [m]",
+        label="peak wheel rate [rad/s]", limit=2.5, limit_label=r"$\mathtt{max\_rate}$ 2.5 rad/s",
+    )[0]  # fmt: skip
+    figures["emulator"], _ = plot._emulator_scene(run.f, run.emu, track=run.track)
+    titles = {}
+    for name, fig in figures.items():
+        texts = _texts(fig)  # drawing parses every mathtext string: a malformed one raises here
+        assert not [s for s in texts if "_" in _outside_mathtext(s)], (name, texts)
+        titles[name] = fig.axes[0].get_title()
+    expected = ["trajectory", "speed", "beam_rate", "wheel_rates_robot1", "wheel_rates_robot2"]
+    assert {k: v.split(":")[0] for k, v in titles.items() if "Fig." in v} == {
+        f"{name}.png": f"Fig. {n}" for n, name in enumerate(expected, start=3)
+    }
+    assert titles["trajectory.png"] == "Fig. 3: trajectory of M and the robots"
+
+
+def test_formats_dpi_names_and_bad_arguments(tmp_path, monkeypatch):
+    run = _fake(2)
+    fig, _ = plot.speed(run)
+    magic = {"png": b"\x89PNG", "pdf": b"%PDF", "svg": b"<?xml"}
+    for fmt in ("png", "svg", "pdf"):
+        assert plot.save(fig, tmp_path / f"s.{fmt}", dpi=30).read_bytes().startswith(magic[fmt])
+    for dpi in (50, 100):
+        with Image.open(plot.save(fig, tmp_path / f"s{dpi}.png", dpi=dpi)) as im:
+            assert im.size == (round(6.4 * dpi), round(3.4 * dpi))
+    a, b = plot.save(fig, tmp_path / "a.svg"), plot.save(fig, tmp_path / "b.svg")
+    assert a.read_bytes() == b.read_bytes()  # no date, fixed hash salt
+    (tmp_path / "paper").mkdir()
+    paths = plot.paper_figures(run, tmp_path / "paper", formation=jb.Formation(), fmt="svg", dpi=20)
+    names = ["trajectory", "speed", "beam_rate", "wheel_rates_robot1", "wheel_rates_robot2", "junction_angles"]
+    assert [p.name for p in paths] == [f"{n}.svg" for n in names]
+    assert all(p.read_bytes().startswith(magic["svg"]) for p in paths)
+    assert sorted(q.name for q in (tmp_path / "paper").iterdir()) == sorted(p.name for p in paths)  # no temporaries
+    with pytest.raises(ValueError, match="fmt='jpg'"):
+        plot.paper_figures(run, tmp_path, fmt="jpg")
+    for dpi in (0, -3, 2.5, True):
+        with pytest.raises(ValueError, match=re.escape(f"dpi={dpi!r}")):
+            plot.paper_figures(run, tmp_path, dpi=dpi)
+    with pytest.raises(ValueError, match="suffix '.jpg'"):
+        plot.save(fig, tmp_path / "x.jpg")
+    with pytest.raises(ValueError, match="dpi=0"):
+        plot.optimisation_figures(run, jb.WheelLimits(5.0, 10.0), tmp_path, dpi=0)
+    _captured(monkeypatch, write=False)
+    three = plot.paper_figures(_fake(3), tmp_path, fmt="pdf")
+    assert [p.name for p in three if "wheel" in p.name] == [f"wheel_rates_robot{i}.pdf" for i in (1, 2, 3)]
+    opt = plot.optimisation_figures(_fake(3), jb.WheelLimits(5.0, 10.0), tmp_path, fmt="svg")
+    assert [p.name for p in opt] == ["optimal_speed.svg"] + [f"optimal_wheel_rates_robot{i}.svg" for i in (1, 2, 3)]
+
+
+def test_style_applies_while_drawing_and_is_checked(run):
+    before = dict(matplotlib.rcParams)
+    _, ax = plot.speed(run.traj, style={"lines.linewidth": 3.5, "axes.facecolor": "#eeeeee"})
+    assert ax.lines[0].get_linewidth() == 3.5
+    assert matplotlib.colors.to_hex(ax.get_facecolor()) == "#eeeeee"
+    _, ax = plot.speed(run.traj, style="grayscale")
+    assert matplotlib.colors.to_hex(ax.lines[0].get_color()) != matplotlib.colors.to_hex("C0")
+    assert dict(matplotlib.rcParams) == before
+    with pytest.raises(ValueError, match="not a matplotlib style"):
+        plot.speed(run.traj, style="no-such-style")
+    with pytest.raises(ValueError, match="unknown rcParams"):
+        plot.speed(run.traj, style={"lines.width": 2})
+
+
+def test_animation_is_a_wide_gif_with_a_time_stamp(run, tmp_path):
+    t = np.asarray(run.emu.t)
+    fig, draw = plot._emulator_scene(run.f, run.emu, track=run.track)
+    ax = fig.axes[0]
+    (stamp,) = [x for x in ax.texts if x.get_gid() == "timestamp"]
+    for k in (0, 17):
+        draw(k)
+        assert stamp.get_text() == f"t = {t[k]:.1f} s"
+        (body,) = _by_gid(ax.patches, "body")[:1]
+        np.testing.assert_allclose(
+            _sides(body)[1], _axle_centres(run.f, np.asarray(run.emu.pose), np.asarray(run.emu.beta_f))[k, 0]
+        )
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("$x$ [m]", "$y$ [m]")
+    written = plot.animate(run.f, run.emu, tmp_path / "emulator.gif", frames=4, fps=4, track=run.track, mp4=False)
+    assert written == [tmp_path / "emulator.gif"]
+    with Image.open(written[0]) as gif:
+        assert gif.format == "GIF" and gif.size[0] >= 800 and gif.n_frames == 4
+        first = np.asarray(gif.convert("RGB"))
+        gif.seek(3)
+        assert np.abs(np.asarray(gif.convert("RGB")).astype(int) - first).sum() > 0  # it moves
+    assert [p.name for p in tmp_path.iterdir()] == ["emulator.gif"]
+    with pytest.raises(ValueError, match="frames=0"):
+        plot.animate(run.f, run.emu, tmp_path / "x.gif", frames=0)
