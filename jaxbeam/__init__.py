@@ -1,15 +1,18 @@
 """jaxbeam: differentiable kinematics of differential-drive robot formations carrying a rigid beam.
 
 The public surface, in the order data flows through it: formation → dh → constraints → kinematics →
-track/profile/motion → rollout → metrics/sweep → optimize → plot/cli. ``jb.paper`` holds the paper's closed
+track/profile/motion → rollout → metrics/sweep (grid) → optimize → commands/plot/cli (``jb.plot`` is imported on
+first use, so ``import jaxbeam`` does not import matplotlib). ``jb.paper`` holds the paper's closed
 forms as printed: a test oracle, not part of the model.
 """
 
 from jaxbeam import dh, optimize, path
 from jaxbeam import paper as paper  # the oracle: reachable as jb.paper, not in __all__
 from jaxbeam.batch import SweepMetrics, sweep
+from jaxbeam.commands import Commands, export_commands
 from jaxbeam.constraints import VelocityBasis, constraint_matrix, slip_velocities, velocity_basis
 from jaxbeam.formation import Formation, stack
+from jaxbeam.grid import Grid, grid
 from jaxbeam.integrators import RK4, Euler, Heun
 from jaxbeam.kinematics import (
     forward_kinematics,
@@ -19,8 +22,8 @@ from jaxbeam.kinematics import (
     inverse_kinematics_global,
     junction_to_global,
 )
-from jaxbeam.limits import WheelLimits
-from jaxbeam.metrics import Assessment, Metrics, assess
+from jaxbeam.limits import LimitReport, LimitWarning, WheelLimits, limit_report
+from jaxbeam.metrics import Assessment, Metrics, assess, limit_summary
 from jaxbeam.motion import Motion, PathMotion, SplineMotion, beam_motion
 from jaxbeam.profile import Profile, speed_profile
 from jaxbeam.rollout import Emulation, State, Trajectory, emulate, rollout, simulate
@@ -28,14 +31,29 @@ from jaxbeam.track import Corner, Straight, Track, corner_track, make_track
 
 __version__ = "0.1.0"
 
+
+def __getattr__(name):
+    """``jb.plot`` on first use: matplotlib is imported only when a figure is wanted (import time and backends)."""
+    if name == "plot":
+        import importlib
+
+        module = importlib.import_module("jaxbeam.plot")
+        globals()["plot"] = module
+        return module
+    raise AttributeError(f"module 'jaxbeam' has no attribute {name!r}")
+
 __all__ = [
     "RK4",
     "Assessment",
+    "Commands",
     "Corner",
     "Emulation",
     "Euler",
     "Formation",
+    "Grid",
     "Heun",
+    "LimitReport",
+    "LimitWarning",
     "Metrics",
     "Motion",
     "PathMotion",
@@ -54,15 +72,20 @@ __all__ = [
     "corner_track",
     "dh",
     "emulate",
+    "export_commands",
     "forward_kinematics",
     "forward_kinematics_global",
     "global_to_junction",
+    "grid",
     "inverse_kinematics",
     "inverse_kinematics_global",
     "junction_to_global",
+    "limit_report",
+    "limit_summary",
     "make_track",
     "optimize",
     "path",
+    "plot",
     "rollout",
     "simulate",
     "slip_velocities",

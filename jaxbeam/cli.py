@@ -1,13 +1,23 @@
-"""The ``jaxbeam`` command line: ``simulate``, ``sweep`` and ``optimize``.
+"""The ``jaxbeam`` command line: ``simulate``, ``sweep``, ``optimize`` and ``config``.
 
-User mistakes (bad values, unknown config keys, unwritable directories) print one line on stderr and exit 2;
-every output file is written to a temporary file and renamed.
+``jaxbeam config --example`` prints a complete, commented scenario file (see :mod:`jaxbeam.config`) that every
+command reads with ``--config``; flags override its keys.
+
+Exit codes: 0 done; 1 ``optimize`` returned a profile that breaks a limit (one line on stderr says which);
+2 a user mistake (bad values, unknown config keys, unwritable directories): one line on stderr, no traceback;
+130 interrupted. Messages speak of flags and config keys, never of the library's internals.
+
+Missing and non-finite values, the same in every CSV and JSON file written: NaN (a value that does not exist,
+e.g. a metric of a rollout that failed) is an empty CSV field and ``null`` in JSON; +inf / -inf (a value that is
+unbounded or an event that never happens) is ``inf`` / ``-inf`` in CSV and the strings ``"inf"`` / ``"-inf"`` in
+JSON (``float()`` reads both back). Every output file is written to a temporary file and renamed.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
 import warnings
@@ -25,44 +35,130 @@ def _progress(done: int, total: int, width: int = 30) -> None:
     sys.stderr.flush()
 
 
-def _range(text: str):
-    """``a:b:n`` → n points from a to b; ``a`` → one point."""
+def _range(text: str, flag: str = "range"):
+    """``a:b:n`` → n points from a to b; ``a`` → one point; each a positive length in m (``flag`` names it)."""
     parts = text.split(":")
+    values = None
     try:
         if len(parts) == 1:
-            return np.array([float(parts[0])])
-        if len(parts) == 3:
-            a, b, n = float(parts[0]), float(parts[1]), int(parts[2])
-            if n < 1:
-                raise ValueError
-            return np.linspace(a, b, n)
+            values = np.array([float(parts[0])])
+        elif len(parts) == 3 and int(parts[2]) >= 1:
+            values = np.linspace(float(parts[0]), float(parts[1]), int(parts[2]))
     except ValueError:
         pass
-    raise ValueError(f"range {text!r} must be a number or start:stop:count (e.g. 0.05:0.30:32)")
+    if values is None or not np.all(np.isfinite(values) & (values > 0)):
+        raise ValueError(
+            f"{flag} {text} is invalid: give a positive length in m or a range start:stop:count of them "
+            "(e.g. 0.05:0.30:32)"
+        )
+    return values
+
+
+MISSING_VALUES = (
+    'missing values: NaN is an empty CSV field and null in JSON; +inf/-inf is inf/-inf in CSV and "inf"/"-inf" in JSON'
+)
+_JARGON = ("vmap", "jit", "trace", "pytree", "lax.", "jax.", "jnp.")
+
+
+def _plain(message: str) -> str:
+    """The first line of a library message without the parts that speak JAX (vmap, jit, tracing, pytrees).
+
+    Parentheticals that mention such words are dropped, then clauses (split at ``; ``) that still do; a message
+    that is nothing but jargon keeps its first clause."""
+    line = message.splitlines()[0] if message else ""
+
+    def plain(text):
+        return not any(word in text.lower() for word in _JARGON)
+
+    bare = re.sub(r"\s*\([^()]*\)", lambda m: m.group(0) if plain(m.group(0)) else "", line)
+    kept = [clause for clause in bare.split("; ") if plain(clause)]
+    return "; ".join(kept) if kept else line.split("; ")[0]
+
+
+def _json_value(value):
+    """``value`` for JSON by the missing-value convention: NaN → None, ±inf → "inf"/"-inf", numpy → Python."""
+    if isinstance(value, dict):
+        return {k: _json_value(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_value(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _json_value(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float):
+        if np.isnan(value):
+            return None
+        if np.isinf(value):
+            return "inf" if value > 0 else "-inf"
+    return value
 
 
 def _json(path, data) -> None:
     from jaxbeam._io import write_text
 
-    write_text(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
+    write_text(path, json.dumps(_json_value(data), indent=2, sort_keys=True, allow_nan=False) + "\n")
+
+
+def _cell(value) -> str:
+    """One CSV field by the missing-value convention: NaN → empty, ±inf → inf/-inf, else 12 significant digits."""
+    v = float(value)
+    if np.isnan(v):
+        return ""
+    if np.isinf(v):
+        return "inf" if v > 0 else "-inf"
+    return f"{v:.12g}"
 
 
 def _csv(path, header, rows) -> None:
     from jaxbeam._io import write_text
 
-    lines = [",".join(header)] + [",".join(f"{float(v):.12g}" for v in row) for row in rows]
+    lines = [",".join(header)] + [",".join(_cell(v) for v in row) for row in rows]
     write_text(path, "\n".join(lines) + "\n")
+
+
+_OVERRIDES = {  # scenario key ← the flag that overrides it (argparse dest = flag without dashes)
+    "simulation.dt": "--dt",
+    "profile.peak_speed": "--peak-speed",
+    "limits.max_rate": "--max-rate",
+    "limits.max_accel": "--max-accel",
+    "limits.max_jerk": "--max-jerk",
+    "limits.max_speed": "--max-speed",
+}
 
 
 def _scenario(args):
     from jaxbeam.config import load_config
 
-    scenario = load_config(args.config)
-    if getattr(args, "peak_speed", None) is not None:
-        scenario.profile["peak_speed"] = args.peak_speed
-    if getattr(args, "dt", None) is not None:
-        scenario.simulation["dt"] = args.dt
-    return scenario
+    overrides = {}
+    for key, flag in _OVERRIDES.items():
+        value = getattr(args, flag[2:].replace("-", "_"), None)
+        if value is not None:
+            overrides[key] = (flag, value)
+    return load_config(args.config, overrides)
+
+
+def _limits(sc, command: str, required: bool):
+    """The scenario's wheel limits (config ``[limits]``, flags override), or ``None`` when none is given.
+
+    ``max_speed`` and an absent ``max_accel`` are passed only when given, so this runs on a ``WheelLimits``
+    with or without them."""
+    import jaxbeam as jb
+
+    lim = {k: v for k, v in sc.limits.items() if v is not None}
+    if "max_rate" not in lim:
+        if required or lim:
+            given = ", ".join(f"{k} = {v:.6g}" for k, v in lim.items())
+            why = f"{given} needs a wheel-rate limit too" if lim else f"{command} needs one"
+            raise ValueError(
+                f"no wheel-rate limit ({why}): give --max-rate R (rad/s) or max_rate in the config's [limits] table"
+            )
+        return None
+    try:
+        return jb.WheelLimits(**lim)
+    except TypeError:  # a WheelLimits that still needs max_accel (or has no max_speed)
+        missing = "max_speed" if "max_speed" in lim else "max_accel"
+        flag = "--" + missing.replace("_", "-")
+        raise ValueError(f"no {missing} limit: give {flag} or {missing} in the config's [limits] table") from None
 
 
 def cmd_simulate(args) -> int:
@@ -76,14 +172,14 @@ def cmd_simulate(args) -> int:
     sc = _scenario(args)
     f, track = sc.formation, sc.track
     profile = jb.speed_profile(track, **sc.profile)
-    dt = sc.simulation.get("dt", 0.01)
-    integrator = sc.simulation.get("integrator", "rk4")
-    beta_f0 = sc.simulation.get("beta_f0")
+    dt, integrator, beta_f0 = (sc.simulation[k] for k in ("dt", "integrator", "beta_f0"))
+    limits = _limits(sc, "simulate", required=False)
     t0 = time.perf_counter()
     traj = jb.simulate(f, track, profile, dt, beta_f0=beta_f0, integrator=integrator)
     emu = jb.emulate(f, traj, integrator=integrator)
     elapsed = time.perf_counter() - t0
-    report = jb.assess(f, traj)
+    report = jb.assess(f, traj, limits=limits)
+    commands = None if args.export_commands is None else _commands(f, traj, args, out)
     summary = {
         "formation": {
             k: np.asarray(getattr(f, k)).tolist()
@@ -103,9 +199,22 @@ def cmd_simulate(args) -> int:
         "emulator_max_residual_m_s": float(jnp.max(emu.residual)),
         **report.as_dict(),
     }
+    for key in ("first_reverse_time", "jackknife_time"):  # never: inf, as in sweep.csv (see the module docstring)
+        if summary.get(key, 0.0) is None and hasattr(report.metrics, key):
+            summary[key] = float(getattr(report.metrics, key))
+    if limits is not None:
+        summary["limits"] = {k: getattr(limits, k, None) for k in ("max_rate", "max_accel", "max_jerk", "max_speed")}
+        summary["within_limits"] = bool(report.metrics.within_limits)
+    if commands is not None:
+        summary.update(
+            commands_rate_hz=float(commands.rate_hz),
+            commands_kind=str(args.commands_kind),
+            commands_zoh_drift_m=float(commands.zoh_drift),
+        )
     for message in report.warnings():
         print(f"jaxbeam simulate: warning: {message}", file=sys.stderr)
-    paths = plot.paper_figures(traj, out, track=track)
+    paper = args.config is None and args.peak_speed is None  # the paper's own scenario: titles say "Fig. N"
+    paths = plot.paper_figures(traj, out, formation=f, track=track, paper=paper, fmt=args.format, dpi=args.dpi)
     if sc.output.get("animation", True) and not args.no_animation:
         paths += plot.animate(
             f, emu, out / "emulator.gif", frames=sc.output.get("frames", 120), fps=sc.output.get("fps", 15), track=track
@@ -137,9 +246,45 @@ def cmd_simulate(args) -> int:
     print(
         f"simulated {summary['samples']} samples in {elapsed:.2f} s (compile included); "
         f"peak wheel rate {summary['peak_wheel_rate_rad_s']:.3f} rad/s, "
-        f"emulator drift {summary['emulator_max_drift_m']:.2e} m; wrote {len(paths) + 3} files to {out}/"
+        f"emulator drift {summary['emulator_max_drift_m']:.2e} m; wrote {len(paths) + 3 + (commands is not None)} "
+        f"files to {out}/"
     )
+    if commands is not None:
+        print(
+            f"commands at {commands.rate_hz:g} Hz held constant drift {commands.zoh_drift * 100:#.3g} cm "
+            f"(zero-order hold); wrote {out / _commands_name(commands.rate_hz)}"
+        )
     return 0
+
+
+_COMMANDS_WORDS = (  # export_commands' argument names → the flags a CLI user gave
+    ("give rate_hz = ", "give --export-commands "),
+    ("rate_hz=", "--export-commands "),
+    ("rate_hz <=", "--export-commands <="),
+    ("rate_hz", "RATE"),
+    ("simulate with dt", "simulate with --dt"),
+)
+
+
+def _commands_name(rate_hz: float) -> str:
+    return f"commands_{rate_hz:g}hz.csv"
+
+
+def _commands(f, traj, args, out):
+    """The trajectory as robot commands at ``--export-commands`` Hz, written as CSV (jaxbeam.commands)."""
+    try:
+        from jaxbeam.commands import export_commands
+    except ImportError:
+        raise ValueError("--export-commands needs jaxbeam.commands, which this installation lacks") from None
+    try:
+        commands = export_commands(f, traj, args.export_commands, args.commands_kind)
+    except ValueError as err:  # speak of the flags, not of the function's arguments
+        text = str(err)
+        for old, new in _COMMANDS_WORDS:
+            text = text.replace(old, new)
+        raise ValueError(text) from None
+    commands.write_csv(out / _commands_name(commands.rate_hz))
+    return commands
 
 
 def cmd_sweep(args) -> int:
@@ -150,10 +295,17 @@ def cmd_sweep(args) -> int:
     out = ensure_dir(args.out)
     sc = _scenario(args)
     base = sc.formation
-    axes = {"hitch_offset": _range(args.hitch_offset), "half_track": _range(args.half_track)}
+    axes = {
+        "hitch_offset": _range(args.hitch_offset, "--hitch-offset"),
+        "half_track": _range(args.half_track, "--half-track"),
+    }
     if args.beam_length is not None or args.wheel_radius is not None:
-        axes["beam_length"] = _range(args.beam_length) if args.beam_length else np.array([float(base.beam_length)])
-        axes["wheel_radius"] = _range(args.wheel_radius) if args.wheel_radius else np.array([float(base.wheel_radius)])
+        axes["beam_length"] = (
+            _range(args.beam_length, "--beam-length") if args.beam_length else np.array([float(base.beam_length)])
+        )
+        axes["wheel_radius"] = (
+            _range(args.wheel_radius, "--wheel-radius") if args.wheel_radius else np.array([float(base.wheel_radius)])
+        )
     grid = np.meshgrid(*axes.values(), indexing="ij")
     flat = {k: g.ravel() for k, g in zip(axes, grid, strict=True)}
     size = next(iter(flat.values())).size
@@ -163,20 +315,18 @@ def cmd_sweep(args) -> int:
     fields.update(flat)
     attach = np.asarray(base.attach) / float(base.beam_length) * fields["beam_length"][:, None]
     formations = jb.Formation(**fields, attach=attach)
-    limits = None
-    if args.max_rate is not None or args.max_accel is not None:
-        if args.max_rate is None or args.max_accel is None:
-            raise ValueError("give both --max-rate and --max-accel (or neither)")
-        limits = jb.WheelLimits(args.max_rate, args.max_accel)
+    limits = _limits(sc, "sweep", required=False)
+    args.max_rate = None if limits is None else limits.max_rate  # the heatmap's limit contour
     profile = jb.speed_profile(sc.track, **sc.profile)
     t0 = time.perf_counter()
     metrics = jb.sweep(
         formations,
         sc.track,
         profile,
-        sc.simulation.get("dt", 0.01),
+        sc.simulation["dt"],
         limits,
-        integrator=sc.simulation.get("integrator", "rk4"),
+        beta_f0=sc.simulation["beta_f0"],
+        integrator=sc.simulation["integrator"],
         chunk_size=args.chunk,
         progress=None if args.quiet else _progress,
     )
@@ -187,22 +337,28 @@ def cmd_sweep(args) -> int:
     jb_csv = out / "sweep.csv"
     _csv(jb_csv, header, rows)
     shape = tuple(len(v) for v in axes.values())
-    for key, label in (("peak_wheel_rate", "peak |wheel rate| [rad/s]"), ("peak_beta_f", "peak |β_f| [rad]")):
+    v_peak = float(np.max(np.asarray(profile.derivatives(np.linspace(0.0, profile.duration, 2001), 1)[1])))
+    radius = float(axes["wheel_radius"][0]) if len(shape) == 4 else float(base.wheel_radius)  # the slice drawn
+    conditions = f"v = {v_peak:.3g} m/s, r = {radius:.3g} m"
+    for key, label in (("peak_wheel_rate", "peak wheel rate [rad/s]"), ("peak_beta_f", r"peak $|\beta_f|$ [rad]")):
         z = (
             np.asarray(getattr(metrics, key)).reshape(shape)[:, :, 0, 0]
             if len(shape) == 4
             else np.asarray(getattr(metrics, key)).reshape(shape)
         )
-        plot.heatmap(
+        limit = args.max_rate if key == "peak_wheel_rate" else None
+        fig, _ = plot.heatmap(
             axes["hitch_offset"],
             axes["half_track"],
             z.T,
-            out / f"heatmap_{key}.png",
-            xlabel="hitch_offset l3 [m]",
-            ylabel="half_track l1 [m]",
-            title=label,
-            limit=args.max_rate if key == "peak_wheel_rate" else None,
+            xlabel="hitch offset $l_3$ [m]",
+            ylabel="half track $l_1$ [m]",
+            label=label,
+            limit=limit,
+            limit_label=None if limit is None else rf"$\mathtt{{max\_rate}}$ {limit:g} rad/s",
+            title=f"{label} — {conditions}" + ("" if limit is None else f", limit {limit:g} rad/s"),
         )
+        plot.save(fig, out / f"heatmap_{key}.{args.format}", dpi=args.dpi)
     summary = {
         "formations": int(size),
         "within_limits": int(np.sum(np.asarray(metrics.within_limits))),
@@ -223,7 +379,7 @@ def cmd_optimize(args) -> int:
 
     out = ensure_dir(args.out)
     sc = _scenario(args)
-    limits = jb.WheelLimits(args.max_rate, args.max_accel, args.max_jerk)
+    limits = _limits(sc, "optimize", required=True)
     total = len(optimize.STAGES) + 1
 
     def progress(done, _):
@@ -236,7 +392,7 @@ def cmd_optimize(args) -> int:
     traj = jb.simulate(sc.formation, sc.track, res.profile, dt=float(res.duration) / (30 * args.spans))
     if not args.quiet:
         print(f"[{total}/{total}] done: re-simulated the optimal profile 10x finer", file=sys.stderr, flush=True)
-    paths = plot.optimisation_figures(traj, limits, out)
+    paths = plot.optimisation_figures(traj, limits, out, fmt=args.format, dpi=args.dpi)
     summary = {
         "backend": args.backend,
         "status": str(res.status),
@@ -244,7 +400,9 @@ def cmd_optimize(args) -> int:
         "duration_s": float(res.duration),
         "spans": args.spans,
         "iterations": int(res.iterations),
-        "limits": {"max_rate": limits.max_rate, "max_accel": limits.max_accel, "max_jerk": limits.max_jerk},
+        "limits": {k: getattr(limits, k, None) for k in ("max_rate", "max_accel", "max_jerk", "max_speed")},
+        "limits_hold": bool(getattr(res, "limits_hold", res.success)),
+        "max_violation": float(res.max_violation),
         "peak_wheel_rate_rad_s": float(jnp.max(jnp.abs(traj.wheel_rates))),
         "peak_wheel_accel_rad_s2": float(jnp.max(jnp.abs(traj.wheel_accel))),
         "peak_wheel_jerk_rad_s3": float(jnp.max(jnp.abs(traj.wheel_jerk))),
@@ -254,38 +412,115 @@ def cmd_optimize(args) -> int:
     _json(out / "optimize.json", summary)
     _csv(out / "profile.csv", ["t", "s", "speed"], np.stack([res.t, res.s, res.speed], 1))
     print(f"{res.status}: minimum time {summary['duration_s']:.3f} s ({res.message}); wrote {len(paths) + 2} files")
-    return 0 if res.status == "converged" else 1
+    if summary["limits_hold"]:  # 0 whenever the returned profile holds every limit (converged or not)
+        return 0
+    reason = str(res.message).splitlines()[0] if res.message else str(res.status)
+    print(
+        f"jaxbeam optimize: the returned profile breaks a limit by up to {100 * float(res.max_violation):.3g} % "
+        f"({res.status}): {_plain(reason)}",
+        file=sys.stderr,
+    )
+    return 1
+
+
+_EPILOG = f"""\
+start from a scenario file: jaxbeam config --example > scenario.toml; edit it; then
+  jaxbeam simulate --config scenario.toml   (sweep and optimize read it too; flags override its keys)
+exit codes: 0 done, 1 optimize's profile breaks a limit, 2 a mistake in the input (one line on stderr)
+{MISSING_VALUES}"""
+
+
+def cmd_config(args) -> int:
+    from jaxbeam.config import example_toml, load_config
+
+    if args.example:
+        sys.stdout.write(example_toml())
+        return 0
+    sc = load_config(args.check)
+    print(
+        f"{args.check}: ok: {sc.formation.n_robots} robots, track {float(sc.track.length):.6g} m, "
+        f"peak speed {sc.profile['peak_speed']:.6g} m/s, dt {sc.simulation['dt']:.6g} s"
+    )
+    return 0
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="jaxbeam", description="Kinematics of robot formations carrying a beam.")
+    raw = argparse.RawDescriptionHelpFormatter
+    parser = argparse.ArgumentParser(
+        prog="jaxbeam",
+        description="Kinematics of robot formations carrying a beam.",
+        epilog=_EPILOG,
+        formatter_class=raw,
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--config", help="scenario TOML file (see jaxbeam.config); default: the paper scenario")
+    common.add_argument(
+        "--config", help="scenario TOML file (`jaxbeam config --example` prints a complete one); default: the paper's"
+    )
     common.add_argument("--out", default="out", help="output directory (default: out)")
     common.add_argument("--dt", type=float, help="time step in s (overrides the config)")
     common.add_argument("--peak-speed", type=float, help="peak speed of M in m/s (overrides the config)")
-    sim = sub.add_parser("simulate", parents=[common], help="paper scenario: figures, animation, trajectory, summary")
+    common.add_argument("--format", choices=("png", "svg", "pdf"), default="png", help="figure format (default: png)")
+    common.add_argument("--dpi", type=int, default=200, help="figure resolution, dots per inch (default: 200)")
+    sim = sub.add_parser(
+        "simulate",
+        parents=[common],
+        help="paper scenario: figures, animation, trajectory, summary",
+        epilog=_EPILOG,
+        formatter_class=raw,
+    )
+    sim.add_argument(
+        "--export-commands",
+        type=float,
+        metavar="RATE",
+        help="also write the robots' commands at RATE Hz (out/commands_<RATE>hz.csv) and their zero-order-hold drift",
+    )
+    sim.add_argument(
+        "--commands-kind",
+        choices=("unicycle", "wheels"),
+        default="unicycle",
+        help="commands as (v, omega) per robot or as wheel rates (default unicycle)",
+    )
     sim.add_argument("--no-animation", action="store_true", help="skip the GIF/MP4")
     sim.set_defaults(func=cmd_simulate)
-    sw = sub.add_parser("sweep", parents=[common], help="batch-evaluate a grid of geometries: CSV + heatmaps")
+    sw = sub.add_parser(
+        "sweep",
+        parents=[common],
+        help="batch-evaluate a grid of geometries: CSV + heatmaps",
+        epilog=_EPILOG,
+        formatter_class=raw,
+    )
     sw.add_argument("--hitch-offset", default="0.05:0.30:8", help="l3 range start:stop:count, m")
     sw.add_argument("--half-track", default="0.06:0.14:5", help="l1 range start:stop:count, m")
     sw.add_argument("--beam-length", help="l range start:stop:count, m (default: the config's)")
     sw.add_argument("--wheel-radius", help="r range start:stop:count, m (default: the config's)")
-    sw.add_argument("--max-rate", type=float, help="wheel-rate limit to check, rad/s")
-    sw.add_argument("--max-accel", type=float, help="wheel-acceleration limit to check, rad/s²")
+    sw.add_argument("--max-rate", type=float, help="wheel-rate limit to check, rad/s (overrides [limits] max_rate)")
+    sw.add_argument("--max-accel", type=float, help="wheel-acceleration limit to check, rad/s² (optional)")
+    sw.add_argument("--max-jerk", type=float, help="wheel-jerk limit to check, rad/s³ (optional)")
+    sw.add_argument("--max-speed", type=float, help="path-speed limit of M to check, m/s (optional)")
     sw.add_argument("--chunk", type=int, default=256, help="formations per compiled batch (default 256)")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.set_defaults(func=cmd_sweep)
-    op = sub.add_parser("optimize", parents=[common], help="time-optimal C2 profile under wheel limits")
-    op.add_argument("--max-rate", type=float, required=True, help="wheel-rate limit, rad/s")
-    op.add_argument("--max-accel", type=float, required=True, help="wheel-acceleration limit, rad/s²")
+    op = sub.add_parser(
+        "optimize",
+        parents=[common],
+        help="time-optimal C2 profile under wheel limits",
+        epilog=_EPILOG,
+        formatter_class=raw,
+    )
+    op.add_argument("--max-rate", type=float, help="wheel-rate limit, rad/s (or [limits] max_rate in the config)")
+    op.add_argument("--max-accel", type=float, help="optional wheel-acceleration limit, rad/s²")
     op.add_argument("--max-jerk", type=float, help="optional wheel-jerk limit, rad/s³")
+    op.add_argument("--max-speed", type=float, help="optional path-speed limit of M, m/s")
     op.add_argument("--backend", choices=("casadi", "optax"), default="casadi")
     op.add_argument("--spans", "--intervals", dest="spans", type=int, default=200, help="spline spans (default 200)")
     op.add_argument("--quiet", action="store_true", help="no progress display")
     op.set_defaults(func=cmd_optimize)
+    cf = sub.add_parser("config", help="print a complete, commented scenario file, or check one")
+    what = cf.add_mutually_exclusive_group(required=True)
+    what.add_argument("--example", action="store_true", help="print a scenario TOML with every key, unit and default")
+    what.add_argument("--check", metavar="FILE", help="validate a scenario TOML file")
+    cf.set_defaults(func=cmd_config)
     return parser
 
 
@@ -295,11 +530,13 @@ def main(argv=None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    warnings.showwarning = lambda msg, cat, *a, **k: print(f"jaxbeam {args.command}: warning: {msg}", file=sys.stderr)
+    warnings.showwarning = lambda msg, cat, *a, **k: print(
+        f"jaxbeam {args.command}: warning: {_plain(str(msg))}", file=sys.stderr
+    )
     try:
         return args.func(args)
     except (ValueError, OSError) as err:
-        message = str(err).splitlines()[0] if str(err) else type(err).__name__
+        message = _plain(str(err)) if str(err) else type(err).__name__
         print(f"jaxbeam {args.command}: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

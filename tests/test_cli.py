@@ -1,12 +1,22 @@
-"""The command line end to end in a temp dir: outputs, determinism, one-line errors."""
+"""The command line end to end in temp dirs: outputs, determinism, the config example, limits and exit codes,
+the missing-value convention of CSV/JSON, and one-line errors. (The config schema's messages: test_config.py.)"""
 
+import contextlib
+import io
 import json
+import math
+import re
 import subprocess
 import sys
+import tomllib
 
+import numpy as np
 import pytest
 
+import jaxbeam as jb
+from jaxbeam import cli
 from jaxbeam.cli import main
+from jaxbeam.config import parse_config
 
 SHORT = """
 [track]
@@ -32,6 +42,24 @@ fps = 4
 """
 
 
+def _run(argv):
+    """``main(argv)`` in this process: (exit code, stdout, stderr)."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(argv)
+    return code, out.getvalue(), err.getvalue()
+
+
+def _strict_json(text):
+    """JSON that must not contain NaN / Infinity tokens (the convention writes null / "inf")."""
+    return json.loads(text, parse_constant=lambda token: pytest.fail(f"non-standard JSON token {token}"))
+
+
+def _read_csv(path):
+    lines = path.read_text().strip().splitlines()
+    return lines[0].split(","), [line.split(",") for line in lines[1:]]
+
+
 @pytest.fixture(scope="module")
 def config(tmp_path_factory):
     path = tmp_path_factory.mktemp("cfg") / "short.toml"
@@ -39,117 +67,235 @@ def config(tmp_path_factory):
     return path
 
 
-def test_simulate_writes_everything_and_is_deterministic(tmp_path, config, capsys):
+@pytest.fixture(scope="module")
+def example_run(tmp_path_factory):
+    """`jaxbeam config --example` written to a file and simulated as it is (coarse and without the animation)."""
+    root = tmp_path_factory.mktemp("example")
+    code, text, _ = _run(["config", "--example"])
+    assert code == 0
+    (root / "example.toml").write_text(text)
+    result = _run(["simulate", "--config", str(root / "example.toml"), "--dt", "0.2", "--no-animation"] + [
+        "--out",
+        str(root / "out"),
+    ])  # fmt: skip
+    return root, text, result
+
+
+def test_config_example_parses_and_runs_as_is(example_run):
+    root, text, (code, out, err) = example_run
+    assert parse_config(tomllib.loads(text)).formation.n_robots == 2
+    assert code == 0, err
+    summary = _strict_json((root / "out" / "summary.json").read_text())
+    assert summary["dt_s"] == 0.2 and summary["samples"] > 100
+    assert summary["track_length_m"] == pytest.approx(float(jb.corner_track().length), rel=1e-12)  # the paper course
+    assert not list((root / "out").glob("*.gif")) and not list((root / "out").glob("*.mp4"))  # --no-animation
+    assert "peak wheel rate" in out
+    code, out, _ = _run(["config", "--check", str(root / "example.toml")])
+    assert code == 0 and "ok: 2 robots, track 9.94159 m" in out
+
+
+def test_summary_json_writes_never_as_inf_and_no_nan_tokens(example_run):
+    root, _, _ = example_run
+    text = (root / "out" / "summary.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    summary = _strict_json(text)
+    assert summary["reversing"] is False and summary["first_reverse_time"] == "inf"  # never: +inf, as in sweep.csv
+    assert summary["jackknife"] is False and summary["jackknife_time"] == "inf"
+    assert float(summary["first_reverse_time"]) == math.inf
+
+
+def test_csv_and_json_missing_value_convention(tmp_path):
+    values = [1.5, math.nan, math.inf, -math.inf, np.float32(0.25)]
+    cli._csv(tmp_path / "a.csv", ["a", "b", "c", "d", "e"], [values])
+    assert (tmp_path / "a.csv").read_text() == "a,b,c,d,e\n1.5,,inf,-inf,0.25\n"
+    cli._json(tmp_path / "a.json", {"x": values, "y": np.array([math.nan, 2.0]), "z": {"w": np.float64(math.inf)}})
+    back = _strict_json((tmp_path / "a.json").read_text())
+    assert back == {"x": [1.5, None, "inf", "-inf", 0.25], "y": [None, 2.0], "z": {"w": "inf"}}
+    assert [float(v) for v in ("inf", "-inf")] == [math.inf, -math.inf]  # both files read back with float()
+
+
+def test_help_names_the_config_example_and_the_conventions(capsys):
+    for cmd in ([], ["simulate"], ["sweep"], ["optimize"]):
+        with pytest.raises(SystemExit) as done:
+            main([*cmd, "--help"])
+        text = " ".join(capsys.readouterr().out.split())  # argparse wraps lines
+        assert done.value.code == 0 and "jaxbeam config --example" in text, cmd
+        assert " ".join(cli.MISSING_VALUES.split()) in text, cmd
+    with pytest.raises(SystemExit) as done:
+        main(["config", "--help"])
+    assert done.value.code == 0 and "--example" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as done:  # config needs --example or --check
+        main(["config"])
+    assert done.value.code == 2
+
+
+def test_simulate_writes_everything_and_is_deterministic(tmp_path, config):
     out1, out2 = tmp_path / "a", tmp_path / "b"
-    assert main(["simulate", "--config", str(config), "--out", str(out1)]) == 0
-    assert main(["simulate", "--config", str(config), "--out", str(out2)]) == 0
-    for name in (
-        "fig3_trajectory.png",
-        "fig4_speed.png",
-        "fig5_beam_angular_velocity.png",
-        "fig6_wheel_rates_robot1.png",
-        "fig7_wheel_rates_robot2.png",
-        "emulator.gif",
-        "trajectory.csv",
-        "trajectory.npz",
-        "summary.json",
-    ):
+    assert _run(["simulate", "--config", str(config), "--out", str(out1)])[0] == 0
+    assert _run(["simulate", "--config", str(config), "--out", str(out2), "--no-animation"])[0] == 0
+    for name in ("trajectory.csv", "trajectory.npz", "summary.json"):
         assert (out1 / name).stat().st_size > 0, name
+    assert len(list(out1.glob("*.png"))) >= 5 and list(out1.glob("emulator.*"))  # figures and the animation
     for name in ("trajectory.csv", "summary.json"):
         assert (out1 / name).read_bytes() == (out2 / name).read_bytes(), name
-    summary = json.loads((out1 / "summary.json").read_text())
+    summary = _strict_json((out1 / "summary.json").read_text())
     assert summary["emulator_max_drift_m"] < 1e-4
     assert summary["reversing"] is False
     assert not list(out1.glob(".*"))  # no temporary files left behind
-    assert "peak wheel rate" in capsys.readouterr().out
 
 
-def test_sweep_writes_csv_and_heatmaps(tmp_path, config, capsys):
-    out = tmp_path / "sweep"
-    code = main(
-        [
-            "sweep",
-            "--config",
-            str(config),
-            "--out",
-            str(out),
-            "--hitch-offset",
-            "0.05:0.2:3",
-            "--half-track",
-            "0.07:0.1:2",
-            "--max-rate",
-            "8",
-            "--max-accel",
-            "10",
-            "--chunk",
-            "4",
-        ]
-    )
-    assert code == 0
-    rows = (out / "sweep.csv").read_text().strip().splitlines()
-    assert len(rows) == 1 + 6 and rows[0].startswith("beam_length,half_track,hitch_offset")
-    assert (out / "heatmap_peak_wheel_rate.png").stat().st_size > 0
-    assert "6/6" in capsys.readouterr().err  # progress bar
+def test_sweep_reads_limits_from_config_and_flags_override(tmp_path, config):
+    cfg = tmp_path / "limits.toml"
+    cfg.write_text(config.read_text() + "\n[limits]\nmax_rate = 1.0\nmax_accel = 1.0\n")  # nothing holds these
+    grid = ["--hitch-offset", "0.05:0.2:3", "--half-track", "0.07:0.1:2", "--chunk", "4"]
+    code, out, err = _run(["sweep", "--config", str(cfg), "--out", str(tmp_path / "c"), *grid])
+    assert code == 0, err
+    assert "0 within limits" in out and "6/6" in err  # the config's limit, and the progress bar
+    code, out, err = _run(["sweep", "--config", str(cfg), "--out", str(tmp_path / "f"), *grid] + [
+        "--max-rate", "8", "--max-accel", "10",
+    ])  # fmt: skip
+    assert code == 0, err
+    text = (tmp_path / "f" / "sweep.csv").read_text()
+    assert "nan" not in text.lower()
+    header, rows = _read_csv(tmp_path / "f" / "sweep.csv")
+    assert len(rows) == 6 and header[:3] == ["beam_length", "half_track", "hitch_offset"]
+    col = {name: [row[i] for row in rows] for i, name in enumerate(header)}
+    rate = np.array(col["peak_wheel_rate"], float)
+    accel = np.array(col["peak_wheel_accel"], float)
+    expect = (rate <= 8) & (accel <= 10)
+    assert 0 < expect.sum() < 6  # the grid straddles the 8 rad/s limit: the test can tell the limits apart
+    np.testing.assert_array_equal(np.array(col["within_limits"], float).astype(bool), expect)
+    assert set(col["first_reverse_time"]) == {"inf"}  # never reverses: inf, the same as summary.json
+    assert all(v == "" or math.isfinite(float(v)) for v in col["peak_wheel_jerk"])  # NaN is an empty field
+    assert _strict_json((tmp_path / "f" / "sweep.json").read_text())["within_limits"] == int(expect.sum())
+    assert (tmp_path / "f" / "heatmap_peak_wheel_rate.png").stat().st_size > 0
+
+
+def test_optimize_exit_code_follows_the_limits(tmp_path, config, monkeypatch):
+    cfg = tmp_path / "opt.toml"
+    cfg.write_text(config.read_text() + "\n[limits]\nmax_rate = 10.0\nmax_accel = 20.0\n")
+    argv = ["optimize", "--config", str(cfg), "--spans", "12", "--quiet", "--out", str(tmp_path / "o")]
+    code, out, err = _run(argv)
+    assert code == 0, err
+    summary = _strict_json((tmp_path / "o" / "optimize.json").read_text())
+    assert summary["limits_hold"] is True and summary["limits"]["max_rate"] == 10.0
+    assert summary["peak_wheel_rate_rad_s"] <= 10.0 * 1.01
+    assert summary["peak_wheel_accel_rad_s2"] <= 20.0 * 1.02
+
+    real = jb.optimize.time_optimal
+
+    class Broken:  # the same result, but 5 % over a limit
+        def __init__(self, res):
+            self._res = res
+
+        def __getattr__(self, name):
+            overrides = {"limits_hold": False, "success": False, "max_violation": 0.05, "status": "limits_violated"}
+            return overrides.get(name, getattr(self._res, name))
+
+    monkeypatch.setattr(jb.optimize, "time_optimal", lambda *a, **k: Broken(real(*a, **k)))
+    code, out, err = _run(argv)
+    lines = err.strip().splitlines()
+    assert code == 1 and len(lines) == 1 and "breaks a limit by up to 5 %" in lines[0], err
+    monkeypatch.undo()
+
+    code, _, err = _run(["optimize", "--spans", "12", "--out", str(tmp_path / "n")])  # no limit anywhere
+    assert code == 2 and err.count("\n") == 1
+    assert "give --max-rate R (rad/s) or max_rate in the config's [limits] table" in err
+
+
+def test_export_commands_writes_csv_and_reports_the_hold_drift(tmp_path, config):
+    commands = pytest.importorskip("jaxbeam.commands")
+    out = tmp_path / "o"
+    argv = ["simulate", "--config", str(config), "--no-animation", "--out", str(out), "--export-commands", "5"]
+    code, text, err = _run(argv)
+    assert code == 0, err
+    summary = _strict_json((out / "summary.json").read_text())
+    sc = parse_config(tomllib.loads(SHORT))
+    traj = jb.simulate(sc.formation, sc.track, jb.speed_profile(sc.track, **sc.profile), dt=0.05)
+    ref = commands.export_commands(sc.formation, traj, 5.0, "unicycle")
+    assert summary["commands_zoh_drift_m"] == pytest.approx(ref.zoh_drift, rel=1e-9)
+    assert summary["commands_rate_hz"] == 5.0 and summary["commands_kind"] == "unicycle"
+    line = re.search(r"commands at 5 Hz held constant drift ([\d.]+) cm \(zero-order hold\)", text)
+    assert line and float(line.group(1)) == pytest.approx(100 * ref.zoh_drift, rel=5e-3)
+    header, rows = _read_csv(out / "commands_5hz.csv")
+    assert header == ["t_s", *ref.columns] and len(rows) == ref.t.shape[0]
+    code, _, err = _run([*argv[:-1], "7"])  # 1/7 s is not a whole number of 0.05 s steps
+    assert code == 2 and err.count("\n") == 1 and "--export-commands 7" in err and "rate_hz" not in err
 
 
 @pytest.mark.parametrize(
-    ("toml", "needle"),
+    ("argv", "toml", "message"),
     [
-        ("[formation]\nhitch_offst = 0.1\n", "hitch_offst"),
-        ("[formaton]\n", "formaton"),
-        ("[formation]\nhitch_offset = 0.0\n", "hitch_offset"),
-        ("[formation]\nbeam_length = nan\n", "beam_length"),
-        ('[formation]\nbeam_length = "long"\n', "beam_length"),
-        ("[profile]\npeak_speed = -1\n", "peak_speed"),
-        ("[simulation]\ndt = 0\n", "dt"),
-        ("[track]\nsegments = []\n", "empty"),
-        ('[[track.segments]]\ntype = "corner"\nradius = -1\nangle_deg = 90\n', "radius"),
-        ('[[track.segments]]\ntype = "bend"\n', "type"),
-        ('[[track.segments]]\ntype = "straight"\nlength = 1\nwidth = 2\n', "width"),
-        ("this is not toml", "invalid TOML"),
+        (["simulate"], "[formation]\nhitch_offst = 0.1\n", "[formation] hitch_offst = 0.1 is not a known key"),
+        (["simulate"], "[formaton]\n", "[formaton] is not a known table: give [formation]"),
+        (
+            ["simulate"],
+            '[[track.segments]]\ntype = "straight"\nlength = -2.0\n',
+            "[track] segments[0].length = -2.0 is invalid: give a positive length in m",
+        ),
+        (["simulate", "--dt", "nan"], "", "--dt nan is invalid: give a positive time step in s"),
+        (["simulate", "--peak-speed", "0"], "", "--peak-speed 0.0 is invalid: give a positive peak speed in m/s"),
+        (["sweep", "--max-rate", "-1"], "", "--max-rate -1.0 is invalid: give a positive wheel-rate limit in rad/s"),
+        (["sweep", "--max-accel", "3"], "", "no wheel-rate limit (max_accel = 3 needs a wheel-rate limit too)"),
+        (["sweep", "--hitch-offset=-0.1:0.2:3"], "", "--hitch-offset -0.1:0.2:3 is invalid: give a positive length"),
+        (["optimize", "--max-rate", "0"], "", "--max-rate 0.0 is invalid: give a positive wheel-rate limit in rad/s"),
+        (["simulate"], "this is not toml", "invalid TOML"),
     ],
 )
-def test_user_mistakes_give_one_line_and_exit_2(tmp_path, toml, needle, capsys):
+def test_user_mistakes_give_one_line_and_exit_2(tmp_path, argv, toml, message):
     cfg = tmp_path / "bad.toml"
     cfg.write_text(toml)
-    assert main(["simulate", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("jaxbeam simulate: error:") and needle in err[0], err
+    code, out, err = _run([*argv, "--config", str(cfg), "--out", str(tmp_path / "o")])
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and lines[0].startswith(f"jaxbeam {argv[0]}: error: "), err
+    assert message in lines[0], lines[0]
 
 
-def test_unwritable_output_and_missing_config(tmp_path, capsys):
+def test_unwritable_output_and_missing_config(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    assert main(["simulate", "--out", str(blocker / "sub")]) == 2
-    assert "output directory" in capsys.readouterr().err
-    assert main(["simulate", "--config", str(tmp_path / "nope.toml"), "--out", str(tmp_path)]) == 2
-    assert "cannot read" in capsys.readouterr().err
-    assert main(["sweep", "--hitch-offset", "a:b", "--out", str(tmp_path)]) == 2
-    assert "range" in capsys.readouterr().err
+    code, _, err = _run(["simulate", "--out", str(blocker / "sub")])
+    assert code == 2 and "output directory" in err
+    code, _, err = _run(["simulate", "--config", str(tmp_path / "nope.toml"), "--out", str(tmp_path)])
+    assert code == 2 and "cannot read" in err
+    code, _, err = _run(["sweep", "--hitch-offset", "a:b", "--out", str(tmp_path)])
+    assert code == 2 and "--hitch-offset a:b is invalid" in err
 
 
-def test_console_script_help_and_error_without_traceback(tmp_path, capsys):
-    for cmd in (["simulate"], ["sweep"], ["optimize"]):  # in process: each subcommand's help
-        with pytest.raises(SystemExit) as done:
-            main([*cmd, "--help"])
-        assert done.value.code == 0 and f"usage: jaxbeam {cmd[0]}" in capsys.readouterr().out
+def test_messages_drop_jax_jargon():
+    plain = cli._plain
+    assert plain("beta_f0 has shape (3,); expected (2,) (write for one formation and use jax.vmap for batches)") == (
+        "beta_f0 has shape (3,); expected (2,)"
+    )
+    assert plain("formation is a batch; rollout takes one formation (use jax.vmap or jb.sweep)") == (
+        "formation is a batch; rollout takes one formation"
+    )
+    assert plain("the profile is traced (an argument of jit/vmap), so its duration is unknown; pass n_steps") == (
+        "pass n_steps"
+    )
+    assert plain("first line\nsecond line") == "first line"
+    assert plain("[profile] peak_speed = -1 is invalid: give a positive peak speed in m/s").startswith("[profile]")
+
+
+def test_console_script_help_and_error_without_traceback(tmp_path):
     # as a user runs it (a fresh interpreter each: ~2 s of imports, so only the top-level help and one mistake)
     out = subprocess.run([sys.executable, "-m", "jaxbeam.cli", "--help"], capture_output=True, text=True)
-    assert out.returncode == 0 and "usage" in out.stdout
+    assert out.returncode == 0 and "usage" in out.stdout and "jaxbeam config --example" in out.stdout
     bad = subprocess.run(
         [sys.executable, "-m", "jaxbeam.cli", "simulate", "--dt", "-1", "--out", str(tmp_path)],
         capture_output=True,
         text=True,
     )
-    assert bad.returncode == 2
-    assert "Traceback" not in bad.stderr and bad.stderr.count("\n") == 1 and "dt" in bad.stderr
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr
+    assert bad.stderr == "jaxbeam simulate: error: --dt -1.0 is invalid: give a positive time step in s\n"
 
 
-def test_reversing_robot_warns_and_summary_says_so(tmp_path, capsys):
+def test_reversing_robot_warns_and_summary_says_so(tmp_path):
     cfg = tmp_path / "reverse.toml"
     cfg.write_text(SHORT.replace("dt = 0.05", "dt = 0.05\nbeta_f0 = [0.0, 3.0]"))
-    assert main(["simulate", "--config", str(cfg), "--out", str(tmp_path / "o"), "--no-animation"]) == 0
-    err = capsys.readouterr().err
+    code, _, err = _run(["simulate", "--config", str(cfg), "--out", str(tmp_path / "o"), "--no-animation"])
+    assert code == 0
     assert "backwards" in err and "jackknife" in err
-    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    summary = _strict_json((tmp_path / "o" / "summary.json").read_text())
     assert summary["reversing"] is True and summary["jackknife"] is True
+    assert isinstance(summary["first_reverse_time"], float) and summary["first_reverse_time"] >= 0
