@@ -8,8 +8,9 @@ Variables are x = (c, T, s_p): the spline coefficients, the duration and the pat
 chained by s_{p+1} = s_p + T·(ΔS_p c) so every row is sparse (about 20 non-zeros per check point).
 
 The limits are semi-infinite (they must hold at every τ), so the check points are refined by an exchange
-method: after each solve the limits are re-checked on 10 points per span, points where one is exceeded by more
-than ``refine_tol`` are added, and IPOPT re-solves from the previous optimum.
+method: after each solve the limits are re-checked on the final re-check's points (10 a span, more on coarse
+grids), points where one is exceeded by more than ``refine_tol`` are added, and IPOPT re-solves from the
+previous optimum.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import numpy as np
 
 from jaxbeam import _spline
 from jaxbeam._status import Status
-from jaxbeam._time_scaling import point_violations, wheel_derivatives
+from jaxbeam._time_scaling import point_violations, recheck_basis, wheel_derivatives
 
 _STATUS = {
     "Solve_Succeeded": Status.CONVERGED,
@@ -110,7 +111,7 @@ def solve(table, basis, length, limits, c0, d0, options):
         "mu_strategy": "adaptive",
         **dict(options.get("ipopt", {})),
     }
-    dense = _spline.basis(basis.spans, 10)
+    dense = recheck_basis(basis.spans)  # refine on the points of the final re-check
     tol = float(options.get("refine_tol", 1e-4))
     c, duration = np.asarray(c0, float), float(d0)
     iterations, raw, warm = 0, "unknown", {}

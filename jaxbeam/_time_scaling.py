@@ -168,10 +168,25 @@ def _weighted(lam, c, duration, table, points, limits):
     return lam @ constraint_rows(c, duration, table, points, limits)
 
 
+RECHECK_POINTS = 2000  # the final re-check sees at least this many points along the profile
+
+
+def recheck_per_span(spans: int) -> int:
+    """Points a span of the final re-check and time-scaling: 10, or more on coarse grids so that at least
+    RECHECK_POINTS are checked (a 12-span profile checked on 10 points a span exceeded a jerk limit by 2%
+    between them)."""
+    return max(10, -(-RECHECK_POINTS // int(spans)))
+
+
+def recheck_basis(spans: int) -> _spline.SplineBasis:
+    """The final re-check's points as a :class:`~jaxbeam._spline.SplineBasis` (:func:`recheck_per_span` a span)."""
+    return _spline.basis(spans, recheck_per_span(spans))
+
+
 def dense_violation(c, duration, tables, spans: int, limits):
-    """Largest relative limit excess of each profile on 10 points per span plus τ = 1, (B,): the re-check by
+    """Largest relative limit excess of each profile on :func:`recheck_basis`' points, (B,): the re-check by
     :func:`constraint_rows` of a batch (``c`` (B, M), ``duration`` (B,), tables with a leading B axis)."""
-    return _dense_violation(c, duration, tables, _spline.basis(spans, 10), TracedLimits.of(limits))
+    return _dense_violation(c, duration, tables, recheck_basis(spans), TracedLimits.of(limits))
 
 
 @partial(jax.jit, static_argnames=("dense",))
@@ -261,9 +276,10 @@ def _profile_excess(knots, coeffs, table, limits, tau):
 
 def profile_violation(profile, table, limits, spans: int):
     """Largest relative limit excess of a returned :class:`~jaxbeam.profile.Profile` *as stored* — its own knots
-    and coefficients, in its own dtype — on 10 times a span, through the chain rule on ``table`` (in the same
-    dtype): the re-check that a float32 result holds in float32. A batched profile gives (B,)."""
-    tau = jnp.asarray(np.linspace(0.0, 1.0, 10 * spans + 1), profile.knots.dtype)
+    and coefficients, in its own dtype — on :func:`recheck_per_span` times a span, through the chain rule on
+    ``table`` (in the same dtype): the re-check that a float32 result holds in float32. A batched profile gives
+    (B,)."""
+    tau = jnp.asarray(np.linspace(0.0, 1.0, recheck_per_span(spans) * spans + 1), profile.knots.dtype)
     traced = TracedLimits.of(limits, profile.knots.dtype)
     if profile.knots.ndim == 1:
         return float(_profile_excess(profile.knots, profile.coeffs, table, traced, tau))

@@ -306,15 +306,8 @@ def cmd_sweep(args) -> int:
         axes["wheel_radius"] = (
             _range(args.wheel_radius, "--wheel-radius") if args.wheel_radius else np.array([float(base.wheel_radius)])
         )
-    grid = np.meshgrid(*axes.values(), indexing="ij")
-    flat = {k: g.ravel() for k, g in zip(axes, grid, strict=True)}
-    size = next(iter(flat.values())).size
-    fields = {
-        k: np.full(size, float(getattr(base, k))) for k in ("beam_length", "half_track", "hitch_offset", "wheel_radius")
-    }
-    fields.update(flat)
-    attach = np.asarray(base.attach) / float(base.beam_length) * fields["beam_length"][:, None]
-    formations = jb.Formation(**fields, attach=attach)
+    grid = jb.grid(base, **axes)  # the Cartesian batch, last axis fastest; attach scaled with the beam length
+    formations, size = grid.formations, grid.size
     limits = _limits(sc, "sweep", required=False)
     args.max_rate = None if limits is None else limits.max_rate  # the heatmap's limit contour
     profile = jb.speed_profile(sc.track, **sc.profile)
@@ -331,12 +324,12 @@ def cmd_sweep(args) -> int:
         progress=None if args.quiet else _progress,
     )
     elapsed = time.perf_counter() - t0
-    names = [k for k in metrics.__dataclass_fields__]
-    header = ["beam_length", "half_track", "hitch_offset", "wheel_radius", *names]
-    rows = np.column_stack([fields[k] for k in header[:4]] + [np.asarray(getattr(metrics, k), float) for k in names])
+    table = grid.table(metrics)  # geometry columns, then every metric
+    header = list(table)
+    rows = np.column_stack([np.asarray(v, float) for v in table.values()])
     jb_csv = out / "sweep.csv"
     _csv(jb_csv, header, rows)
-    shape = tuple(len(v) for v in axes.values())
+    shape = grid.shape
     v_peak = float(np.max(np.asarray(profile.derivatives(np.linspace(0.0, profile.duration, 2001), 1)[1])))
     radius = float(axes["wheel_radius"][0]) if len(shape) == 4 else float(base.wheel_radius)  # the slice drawn
     conditions = f"v = {v_peak:.3g} m/s, r = {radius:.3g} m"
@@ -365,8 +358,12 @@ def cmd_sweep(args) -> int:
         "peak_wheel_rate_max": float(np.max(metrics.peak_wheel_rate)),
         "peak_wheel_rate_min": float(np.min(metrics.peak_wheel_rate)),
     }
+    explained = [] if limits is None else jb.limit_summary(formations, metrics, limits)
+    summary["limits"] = explained
     _json(out / "sweep.json", summary)
     print(f"swept {size} formations in {elapsed:.2f} s; {summary['within_limits']} within limits; wrote {out}/")
+    for line in explained[1:]:  # why, in numbers
+        print(f"jaxbeam sweep: {line}", file=sys.stderr)
     return 0
 
 

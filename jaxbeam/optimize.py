@@ -40,6 +40,7 @@ from jaxbeam._time_scaling import (
     dense_violation,
     point_violations,
     profile_violation,
+    recheck_basis,
     time_scale,
     weighted_rows,
 )
@@ -255,7 +256,7 @@ def _solve_casadi(problem, table, options, report):
     )
     elapsed = time.perf_counter() - t0
     report(2, len(STAGES))
-    check = _spline.basis_at(problem.spans, np.union1d(basis.tau, _spline.basis(problem.spans, 10).tau))
+    check = _spline.basis_at(problem.spans, np.union1d(basis.tau, recheck_basis(problem.spans).tau))
     c, duration, slowed = time_scale(np.maximum(np.asarray(c, float), 0.0), float(duration), table, check, limits)
     viol = float(np.max(point_violations(c, duration, table, check, limits)))  # its own points and 10 a span
     if status is Status.CONVERGED and slowed > 1.01:
@@ -282,6 +283,11 @@ def _solve_optax(problem, table, opts, report):
     )
     report(2, len(STAGES))
     problem = dataclasses.replace(problem, t_end=float(opts["t_end"]))
+    recheck = recheck_basis(spans)  # optax time-scaled on its own 10 points a span: hold on the re-check's too
+    c, duration = np.array(c, float), np.array(duration, float)
+    for b in range(c.shape[0]):
+        table_b = jax.tree.map(lambda x, b=b: x[b], tables)
+        c[b], duration[b], _ = time_scale(c[b], float(duration[b]), table_b, recheck, limits)
     prof, t, s, v = _profile_and_samples(spans, c, duration)
     viol = np.asarray(dense_violation(jnp.asarray(c), jnp.asarray(duration), tables, spans, limits))
     viol = np.maximum(viol, profile_violation(prof, tables, limits, spans))

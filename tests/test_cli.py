@@ -10,13 +10,14 @@ import subprocess
 import sys
 import tomllib
 
+import jax
 import numpy as np
 import pytest
 
 import jaxbeam as jb
 from jaxbeam import cli
 from jaxbeam.cli import main
-from jaxbeam.config import parse_config
+from jaxbeam.config import load_config, parse_config
 
 SHORT = """
 [track]
@@ -173,14 +174,20 @@ def test_sweep_reads_limits_from_config_and_flags_override(tmp_path, config):
 
 def test_optimize_exit_code_follows_the_limits(tmp_path, config, monkeypatch):
     cfg = tmp_path / "opt.toml"
-    cfg.write_text(config.read_text() + "\n[limits]\nmax_rate = 10.0\nmax_accel = 20.0\n")
+    cfg.write_text(config.read_text() + "\n[limits]\nmax_rate = 10.0\nmax_accel = 20.0\nmax_jerk = 50.0\n")
     argv = ["optimize", "--config", str(cfg), "--spans", "12", "--quiet", "--out", str(tmp_path / "o")]
     code, out, err = _run(argv)
     assert code == 0, err
     summary = _strict_json((tmp_path / "o" / "optimize.json").read_text())
     assert summary["limits_hold"] is True and summary["limits"]["max_rate"] == 10.0
     assert summary["peak_wheel_rate_rad_s"] <= 10.0 * 1.01
-    assert summary["peak_wheel_accel_rad_s2"] <= 20.0 * 1.02
+    assert summary["peak_wheel_accel_rad_s2"] <= 20.0 * 1.01
+    assert summary["peak_wheel_jerk_rad_s3"] <= 50.0 * 1.01
+    with jax.enable_x64(False):  # Python's default dtype: the same scenario, the same answer within 0.1%
+        sc = load_config(cfg)
+        res = jb.optimize.time_optimal(sc.formation, sc.track, jb.WheelLimits(10.0, 20.0, max_jerk=50.0), spans=12)
+        assert res.profile.knots.dtype == np.float32 and res.limits_hold
+    assert float(res.duration) == pytest.approx(summary["duration_s"], rel=1e-3)
 
     real = jb.optimize.time_optimal
 

@@ -1,7 +1,13 @@
-"""The README's API example runs as written, and every picture it shows exists in the repository."""
+"""The README's examples run as written, and every picture it shows exists in the repository."""
 
 import pathlib
 import re
+import warnings
+
+import numpy as np
+import pytest
+
+import jaxbeam as jb
 
 ROOT = pathlib.Path(__file__).parent.parent
 README = (ROOT / "README.md").read_text()
@@ -19,6 +25,23 @@ def test_readme_example_runs():
     exec(compile(code, "README.md", "exec"), namespace)  # noqa: S102 - the documented example
     assert namespace["res"].status == "converged"
     assert float(namespace["emu"].max_drift) < 1e-4
+
+
+def test_floor_plan_to_commands_example_runs(tmp_path, monkeypatch):
+    """The README's "from floor plan to commands" block, as written (in a temporary directory): the profile holds
+    every limit, the commands file is written, and the held commands' drift is the half period of travel."""
+    code = re.search(r"## From floor plan to commands\n\n.*?```python\n(.*?)```", README, re.S).group(1)
+    monkeypatch.chdir(tmp_path)
+    namespace = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", jb.LimitWarning)  # simulate(limits=) must find nothing to report
+        exec(compile(code, "README.md", "exec"), namespace)  # noqa: S102 - the documented example
+    res, cmd, lim = namespace["res"], namespace["cmd"], namespace["lim"]
+    assert res.status == "converged" and res.limits_hold
+    assert float(np.max(namespace["traj"].speed)) == pytest.approx(lim.max_speed, rel=1e-3)  # the cap binds
+    header = (tmp_path / "commands_10hz.csv").read_text().splitlines()[0].split(",")
+    assert header[:3] == ["t_s", "robot1_v_m_s", "robot1_omega_rad_s"]
+    assert 0.5 * lim.max_speed * 0.1 * 0.8 < cmd.zoh_drift < 0.5 * lim.max_speed * 0.1 * 1.2
 
 
 def test_every_picture_in_the_readme_exists():

@@ -61,7 +61,7 @@ def multi_device_child(request):
         proc.communicate()
 
 
-def _track():
+def _track():  # EVERY_CHILD builds the same track and formation
     return jb.make_track(
         [
             jb.Straight(0.8),
@@ -172,20 +172,63 @@ def test_backends_agree_where_acceleration_is_forced():
 
 
 EVERY = jb.WheelLimits(8.0, 12.0, max_jerk=40.0, max_speed=0.3)  # every kind of limit at once
+EVERY_CHILD = f"""
+import json, warnings
+warnings.simplefilter("error")  # Python's default float32 world, as a user has it: not one warning
+import jax, jax.numpy as jnp, numpy as np, jaxbeam as jb
+from jaxbeam import optimize as opt
+track = jb.make_track([jb.Straight(0.8), jb.Corner(0.7, np.pi / 2, 0.3), jb.Straight(0.6),
+                       jb.Corner(0.8, -1.0, 0.3), jb.Straight(0.5)])
+f = jb.Formation(beam_length=1.2, half_track=0.1, hitch_offset=0.15, wheel_radius=0.05)
+out = {{}}
+for backend in opt.BACKENDS:
+    res = opt.time_optimal(f, track, jb.WheelLimits(8.0, 12.0, max_jerk=40.0, max_speed=0.3), backend, spans={N})
+    traj = jb.simulate(f, track, res.profile, dt=float(res.duration) / {NS}, n_steps={NS})
+    peak = lambda x: float(jnp.max(jnp.abs(x)))
+    out[backend] = dict(status=str(res.status), message=res.message, limits_hold=bool(res.limits_hold),
+                        duration=float(res.duration), dtype=str(res.profile.knots.dtype),
+                        sim_dtype=str(traj.wheel_rates.dtype), rate=peak(traj.wheel_rates),
+                        accel=peak(traj.wheel_accel), jerk=peak(traj.wheel_jerk), speed=peak(traj.speed))
+print(json.dumps(out))
+"""
+
+
+def _outcome(res, traj):
+    return dict(
+        status=str(res.status),
+        message=res.message,
+        limits_hold=bool(res.limits_hold),
+        duration=float(res.duration),
+        dtype=str(res.profile.knots.dtype),
+        sim_dtype=str(traj.wheel_rates.dtype),
+        rate=_max_abs(traj.wheel_rates),
+        accel=_max_abs(traj.wheel_accel),
+        jerk=_max_abs(traj.wheel_jerk),
+        speed=_max_abs(traj.speed),
+    )
 
 
 @pytest.fixture(scope="module")
-def every_limit():
-    """Both backends under every limit, solved in float64 and (the Python default) float32, each with its
-    re-simulation in its own dtype: {(dtype, backend): (result, trajectory)}."""
+def every_limit(formation, track):
+    """Both backends under every limit, re-simulated by the model in the result's dtype: float64 here, and
+    float32 (the Python default) in a child process that has never turned x64 on and turns every warning into
+    an error. {(dtype, backend): outcome}."""
+    child = subprocess.Popen(
+        [sys.executable, "-c", EVERY_CHILD],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"},
+    )
     out = {}
-    for x64 in (True, False):
-        with jax.enable_x64(x64):
-            f, tr = _formation(), _track()  # built in this dtype
-            for backend in opt.BACKENDS:
-                res = opt.time_optimal(f, tr, EVERY, backend=backend, spans=N)
-                traj = jb.simulate(f, tr, res.profile, dt=float(res.duration) / NS, n_steps=NS)
-                out["float64" if x64 else "float32", backend] = res, traj
+    for backend in opt.BACKENDS:
+        res = opt.time_optimal(formation, track, EVERY, backend=backend, spans=N)
+        traj = jb.simulate(formation, track, res.profile, dt=float(res.duration) / NS, n_steps=NS)
+        out["float64", backend] = _outcome(res, traj)
+    stdout, stderr = child.communicate(timeout=600)
+    assert child.returncode == 0, stderr[-3000:]
+    for backend, outcome in json.loads(stdout.strip().splitlines()[-1]).items():
+        out["float32", backend] = outcome
     return out
 
 
@@ -194,19 +237,19 @@ def every_limit():
 def test_every_limit_holds_when_re_simulated_in_the_result_dtype(every_limit, solved, dtype, backend):
     """The float32 blocker of issue 13: a result must hold in the dtype it is returned in, re-simulated by the
     model (not by the optimiser's own chain rule), within 1%, and a jerk or speed limit slows the profile."""
-    res, traj = every_limit[dtype, backend]
-    assert res.profile.knots.dtype == traj.wheel_rates.dtype == np.dtype(dtype)
-    assert res.status is opt.Status.CONVERGED and res.limits_hold, res.message
-    assert _max_abs(traj.wheel_rates) <= EVERY.max_rate * 1.01
-    assert _max_abs(traj.wheel_accel) <= EVERY.max_accel * 1.01
-    assert _max_abs(traj.wheel_jerk) <= EVERY.max_jerk * 1.01
-    assert _max_abs(traj.speed) <= EVERY.max_speed * 1.01
-    assert _max_abs(traj.speed) >= EVERY.max_speed * 0.99  # the speed limit is reached, not just respected
-    assert float(res.duration) > float(solved["casadi"].duration) * 1.01
+    got = every_limit[dtype, backend]
+    assert got["dtype"] == got["sim_dtype"] == dtype
+    assert got["status"] == "converged" and got["limits_hold"], got["message"]
+    assert got["rate"] <= EVERY.max_rate * 1.01
+    assert got["accel"] <= EVERY.max_accel * 1.01
+    assert got["jerk"] <= EVERY.max_jerk * 1.01
+    assert got["speed"] <= EVERY.max_speed * 1.01
+    assert got["speed"] >= EVERY.max_speed * 0.99  # the speed limit is reached, not just respected
+    assert got["duration"] > float(solved["casadi"].duration) * 1.01
 
 
 def test_every_limit_backends_and_dtypes_agree(every_limit):
-    durations = {key: float(res.duration) for key, (res, _) in every_limit.items()}
+    durations = {key: got["duration"] for key, got in every_limit.items()}
     reference = durations["float64", "casadi"]
     for key, value in durations.items():
         assert value == pytest.approx(reference, rel=2e-3 if key[1] == "optax" else 1e-3), key
