@@ -6,6 +6,8 @@ first use, so ``import jaxbeam`` does not import matplotlib). ``jb.paper`` holds
 forms as printed: a test oracle, not part of the model.
 """
 
+import importlib
+
 from jaxbeam import dh, optimize, path
 from jaxbeam import paper as paper  # the oracle: reachable as jb.paper, not in __all__
 from jaxbeam.batch import SweepMetrics, sweep
@@ -35,12 +37,11 @@ __version__ = "0.1.0"
 def __getattr__(name):
     """``jb.plot`` on first use: matplotlib is imported only when a figure is wanted (import time and backends)."""
     if name == "plot":
-        import importlib
-
         module = importlib.import_module("jaxbeam.plot")
         globals()["plot"] = module
         return module
     raise AttributeError(f"module 'jaxbeam' has no attribute {name!r}")
+
 
 __all__ = [
     "RK4",

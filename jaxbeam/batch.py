@@ -18,6 +18,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxbeam import _checks
 from jaxbeam.formation import Formation
+from jaxbeam.grid import Grid
 from jaxbeam.integrators import resolve
 from jaxbeam.limits import TracedLimits, WheelLimits
 from jaxbeam.metrics import JACKKNIFE_BOUND, Metrics, empty, fold, sample_metrics
@@ -82,7 +83,9 @@ def sweep(
     number of steps.
 
     Args:
-        formations: a batched :class:`Formation` (leading axis B; see :func:`jaxbeam.stack`).
+        formations: a batched :class:`Formation` (leading axis B; see :func:`jaxbeam.stack`), or a
+            :class:`~jaxbeam.grid.Grid` from :func:`jaxbeam.grid` (its formations; ``grid.table(result)`` then gives
+            the result as columns with the geometry).
         track: the path. profile: one profile, or a batch of B profiles with the same number of pieces
             (e.g. from ``jax.tree.map(lambda *x: jnp.stack(x), *profiles)``).
         dt: step, s. limits: optional :class:`WheelLimits` to check. beta_f0: (n,) or (B, n) initial β_f.
@@ -96,6 +99,8 @@ def sweep(
         :class:`SweepMetrics` (:class:`jaxbeam.metrics.Metrics`) with (B,) arrays.
     """
     dt = _checks.positive("dt", dt, "the time step in seconds")
+    if isinstance(formations, Grid):
+        formations = formations.formations
     if not isinstance(formations, Formation) or jnp.ndim(formations.beam_length) != 1:
         raise ValueError("formations must be a batched Formation with leading axis B (use jaxbeam.stack)")
     if not isinstance(track, Track):

@@ -57,9 +57,10 @@ def short_course():
     return track, jb.speed_profile(track, 0.25, max_accel=0.2)
 
 
-# The longest units first, so that two workers finish together (longest-processing-time-first scheduling):
-# notebook 04 and the tracking module take ~80 s each, everything else under ~40 s.
-_FIRST = ("test_notebook_runs[04", "test_tracking", "test_notebook_runs[02", "test_optimize", "test_notebook_runs[03")
+# The longest units first, so that two workers finish together (longest-processing-time-first scheduling), with
+# notebook 04 just after test_tracking and test_optimize: it solves their problems on their shapes, whose
+# compilations the persistent cache then holds.
+_FIRST = ("test_tracking", "test_optimize", "test_notebook_runs[04", "test_cli", "test_notebook_runs[02")
 
 
 def pytest_collection_modifyitems(config, items):

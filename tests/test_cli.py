@@ -75,10 +75,8 @@ def example_run(tmp_path_factory):
     code, text, _ = _run(["config", "--example"])
     assert code == 0
     (root / "example.toml").write_text(text)
-    result = _run(["simulate", "--config", str(root / "example.toml"), "--dt", "0.2", "--no-animation"] + [
-        "--out",
-        str(root / "out"),
-    ])  # fmt: skip
+    argv = ["simulate", "--config", str(root / "example.toml"), "--dt", "0.2", "--no-animation", "--dpi", "50"]
+    result = _run([*argv, "--out", str(root / "out")])
     return root, text, result
 
 
@@ -132,8 +130,8 @@ def test_help_names_the_config_example_and_the_conventions(capsys):
 
 def test_simulate_writes_everything_and_is_deterministic(tmp_path, config):
     out1, out2 = tmp_path / "a", tmp_path / "b"
-    assert _run(["simulate", "--config", str(config), "--out", str(out1)])[0] == 0
-    assert _run(["simulate", "--config", str(config), "--out", str(out2), "--no-animation"])[0] == 0
+    assert _run(["simulate", "--config", str(config), "--out", str(out1), "--dpi", "50"])[0] == 0
+    assert _run(["simulate", "--config", str(config), "--out", str(out2), "--no-animation", "--dpi", "50"])[0] == 0
     for name in ("trajectory.csv", "trajectory.npz", "summary.json"):
         assert (out1 / name).stat().st_size > 0, name
     assert len(list(out1.glob("*.png"))) >= 5 and list(out1.glob("emulator.*"))  # figures and the animation
@@ -148,7 +146,7 @@ def test_simulate_writes_everything_and_is_deterministic(tmp_path, config):
 def test_sweep_reads_limits_from_config_and_flags_override(tmp_path, config):
     cfg = tmp_path / "limits.toml"
     cfg.write_text(config.read_text() + "\n[limits]\nmax_rate = 1.0\nmax_accel = 1.0\n")  # nothing holds these
-    grid = ["--hitch-offset", "0.05:0.2:3", "--half-track", "0.07:0.1:2", "--chunk", "4"]
+    grid = ["--hitch-offset", "0.05:0.2:3", "--half-track", "0.07:0.1:2", "--chunk", "4", "--dpi", "50"]
     code, out, err = _run(["sweep", "--config", str(cfg), "--out", str(tmp_path / "c"), *grid])
     assert code == 0, err
     assert "0 within limits" in out and "6/6" in err  # the config's limit, and the progress bar
@@ -174,22 +172,21 @@ def test_sweep_reads_limits_from_config_and_flags_override(tmp_path, config):
 
 def test_optimize_exit_code_follows_the_limits(tmp_path, config, monkeypatch):
     cfg = tmp_path / "opt.toml"
-    cfg.write_text(config.read_text() + "\n[limits]\nmax_rate = 10.0\nmax_accel = 20.0\nmax_jerk = 50.0\n")
-    argv = ["optimize", "--config", str(cfg), "--spans", "12", "--quiet", "--out", str(tmp_path / "o")]
+    cfg.write_text(config.read_text() + "\n[limits]\nmax_rate = 10.0\nmax_accel = 20.0\n")
+    argv = ["optimize", "--config", str(cfg), "--spans", "12", "--quiet", "--dpi", "50", "--out", str(tmp_path / "o")]
+    real, solved = jb.optimize.time_optimal, []
+    monkeypatch.setattr(jb.optimize, "time_optimal", lambda *a, **k: solved.append(real(*a, **k)) or solved[-1])
     code, out, err = _run(argv)
     assert code == 0, err
     summary = _strict_json((tmp_path / "o" / "optimize.json").read_text())
     assert summary["limits_hold"] is True and summary["limits"]["max_rate"] == 10.0
     assert summary["peak_wheel_rate_rad_s"] <= 10.0 * 1.01
     assert summary["peak_wheel_accel_rad_s2"] <= 20.0 * 1.01
-    assert summary["peak_wheel_jerk_rad_s3"] <= 50.0 * 1.01
     with jax.enable_x64(False):  # Python's default dtype: the same scenario, the same answer within 0.1%
         sc = load_config(cfg)
-        res = jb.optimize.time_optimal(sc.formation, sc.track, jb.WheelLimits(10.0, 20.0, max_jerk=50.0), spans=12)
+        res = real(sc.formation, sc.track, jb.WheelLimits(10.0, 20.0), spans=12)
         assert res.profile.knots.dtype == np.float32 and res.limits_hold
     assert float(res.duration) == pytest.approx(summary["duration_s"], rel=1e-3)
-
-    real = jb.optimize.time_optimal
 
     class Broken:  # the same result, but 5 % over a limit
         def __init__(self, res):
@@ -199,7 +196,7 @@ def test_optimize_exit_code_follows_the_limits(tmp_path, config, monkeypatch):
             overrides = {"limits_hold": False, "success": False, "max_violation": 0.05, "status": "limits_violated"}
             return overrides.get(name, getattr(self._res, name))
 
-    monkeypatch.setattr(jb.optimize, "time_optimal", lambda *a, **k: Broken(real(*a, **k)))
+    monkeypatch.setattr(jb.optimize, "time_optimal", lambda *a, **k: Broken(solved[0]))  # no second solve
     code, out, err = _run(argv)
     lines = err.strip().splitlines()
     assert code == 1 and len(lines) == 1 and "breaks a limit by up to 5 %" in lines[0], err

@@ -59,7 +59,7 @@ def swept():
     profile = jb.speed_profile(track, 0.2, max_accel=0.2)
     g = grid(hitch_offset=[0.05, 0.2], half_track=[0.06, 0.09, 0.12])
     limits = jb.WheelLimits(max_rate=7.5, max_accel=20.0)  # splits the grid: peaks 6.7 to 9.5 rad/s
-    return g, track, profile, limits, jb.sweep(g.formations, track, profile, dt=0.2, limits=limits)
+    return g, track, profile, limits, jb.sweep(g, track, profile, dt=0.2, limits=limits)  # a Grid is accepted
 
 
 def test_table_rows_match_per_formation_sweeps(swept):

@@ -220,8 +220,12 @@ def test_jaxbeam_has_no_function_local_imports_outside_cli():
     assert not found, "\n".join(found)
 
 
-def test_import_jaxbeam_does_not_import_pyplot():
-    code = "import sys, jaxbeam; print('matplotlib.pyplot' in sys.modules)"
+def test_import_jaxbeam_imports_matplotlib_only_when_jb_plot_is_used():
+    code = (
+        "import sys, jaxbeam as jb; before = 'matplotlib' in sys.modules; fig, ax = jb.plot.speed("
+        "type('T', (), {'t': [0.0, 1.0], 'speed': [0.0, 0.2]})()); "
+        "print(before, 'matplotlib' in sys.modules, 'matplotlib.pyplot' in sys.modules, type(fig).__name__)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.strip() == "False"
+    assert out.stdout.strip() == "False True False Figure"

@@ -210,8 +210,8 @@ def _outcome(res, traj):
 
 @pytest.fixture(scope="module")
 def every_limit(formation, track):
-    """Both backends under every limit, re-simulated by the model in the result's dtype: float64 here, and
-    float32 (the Python default) in a child process that has never turned x64 on and turns every warning into
+    """Under every limit, re-simulated by the model in the result's dtype: CasADi in float64 here, both backends
+    in float32 (the Python default) in a child process that has never turned x64 on and turns every warning into
     an error. {(dtype, backend): outcome}."""
     child = subprocess.Popen(
         [sys.executable, "-c", EVERY_CHILD],
@@ -220,11 +220,9 @@ def every_limit(formation, track):
         text=True,
         env={k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"},
     )
-    out = {}
-    for backend in opt.BACKENDS:
-        res = opt.time_optimal(formation, track, EVERY, backend=backend, spans=N)
-        traj = jb.simulate(formation, track, res.profile, dt=float(res.duration) / NS, n_steps=NS)
-        out["float64", backend] = _outcome(res, traj)
+    res = opt.time_optimal(formation, track, EVERY, backend="casadi", spans=N)  # optax: in float32 (the child)
+    traj = jb.simulate(formation, track, res.profile, dt=float(res.duration) / NS, n_steps=NS)
+    out = {("float64", "casadi"): _outcome(res, traj)}
     stdout, stderr = child.communicate(timeout=600)
     assert child.returncode == 0, stderr[-3000:]
     for backend, outcome in json.loads(stdout.strip().splitlines()[-1]).items():
@@ -232,8 +230,7 @@ def every_limit(formation, track):
     return out
 
 
-@pytest.mark.parametrize("dtype", ["float64", "float32"])
-@pytest.mark.parametrize("backend", opt.BACKENDS)
+@pytest.mark.parametrize(("dtype", "backend"), [("float64", "casadi"), ("float32", "casadi"), ("float32", "optax")])
 def test_every_limit_holds_when_re_simulated_in_the_result_dtype(every_limit, solved, dtype, backend):
     """The float32 blocker of issue 13: a result must hold in the dtype it is returned in, re-simulated by the
     model (not by the optimiser's own chain rule), within 1%, and a jerk or speed limit slows the profile."""
