@@ -310,7 +310,7 @@ def fixed_time(
         if backend == "casadi":
             free, raw = _solve_casadi(problem, free0, options)
         else:
-            opts = {"outer": 8, "inner": 150, "lr": 0.003, **options}
+            opts = {"outer": 8, "inner": 100, "lr": 0.003, **options}  # 8 x 150 measured no better
             outer, inner, lr = int(opts["outer"]), int(opts["inner"]), float(opts["lr"])
             free = _solve_optax(problem, jnp.asarray(free0), outer, inner, lr)
             raw = None
