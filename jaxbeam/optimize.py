@@ -6,10 +6,11 @@ duration T and a rest-to-rest C2 speed v(τ) = Σ c_k B_k(τ) (cubic B-spline in
 
     T·(w·c) = L (the whole track),   c ≥ 0 (forward motion),
     |g(s)·v| ≤ max_rate,   |g'(s)·v² + g(s)·s̈| ≤ max_accel,   |g''·v³ + 3g'·v·s̈ + g·s⃛| ≤ max_jerk (optional)
+    v ≤ max_speed (optional: the path speed of M)
 
 (the chain rule of :mod:`jaxbeam._time_scaling`) at check points (CasADi: 1 per spline span, refined where a
-10-per-span re-check finds an excess; optax: 10 per span). ``backend="casadi"`` solves it with IPOPT;
-``backend="optax"`` minimises the exactly time-scaled duration with Adam from a phase-plane start
+re-check (10 a span, at least 2000 points) finds an excess; optax: 10 per span). ``backend="casadi"`` solves
+it with IPOPT; ``backend="optax"`` minimises the exactly time-scaled duration with Adam from a phase-plane start
 (:mod:`jaxbeam._phase_plane`), jit-compiled and mapped over a batch of formations. Both finish with an exact
 time-scaling that makes every checked constraint hold, and return an :class:`OptimizeResult` whose ``profile``
 :func:`jaxbeam.simulate` accepts and whose ``problem`` says what was solved. :func:`duration_gradient` gives
@@ -111,9 +112,10 @@ class OptimizeResult:
             (N,) samples of the profile (s, m, m/s). profile: a :class:`~jaxbeam.profile.Profile` (batched for a
             batch). coeffs: spline coefficients c (M,). multipliers: CasADi's constraint multipliers in
             :func:`constraint_rows` order on ``problem.check_tau`` (``None`` for optax). max_violation: largest
-            relative excess over a limit (the path-speed limit included) on 10 points a span after time-scaling,
-            of the spline and of the returned ``profile`` as stored, in its own dtype (≤ 0 when all hold; a float32
-            result is re-checked in float32). ``limits_hold`` says whether it is within round-off. backend,
+            relative excess over a limit (the path-speed limit included) after time-scaling, on the re-check grid
+            (10 points a span, at least 2000 in all), of the spline and of the returned ``profile`` as stored, in
+            its own dtype (≤ 0 when all hold; a float32 result is re-checked in float32). ``limits_hold`` says
+            whether it is within round-off (0.1%). backend,
             iterations, solve_time_s: bookkeeping. problem: the :class:`TimeOptimalProblem` solved.
     """
 
@@ -203,7 +205,8 @@ def time_optimal(
         points_per_span: limit check points per span in the solve (default 1 for CasADi, which then adds points
             where a 10-per-span re-check finds a limit exceeded; for optax the dense grid, at least 10, checked
             every few steps and exactly time-scaled on at the end, of which the gradient sees each span's
-            ``active_points`` nearest their limits); the final time-scaling re-checks on 10 points per span.
+            ``active_points`` nearest their limits); the final time-scaling re-checks on 10 points per span (at
+            least 2000 points in all).
         table_points: stations of the path table g(s). beta_f0: initial junction angles (n,) rad (default 0).
         options: backend options (casadi: ``ipopt`` dict, ``max_iter``, ``refine`` rounds, ``refine_tol``;
             optax: ``max_steps``, ``anneal``, ``chunk``, ``lr``, ``t_start``, ``t_end``, ``tol``,
@@ -258,7 +261,7 @@ def _solve_casadi(problem, table, options, report):
     report(2, len(STAGES))
     check = _spline.basis_at(problem.spans, np.union1d(basis.tau, recheck_basis(problem.spans).tau))
     c, duration, slowed = time_scale(np.maximum(np.asarray(c, float), 0.0), float(duration), table, check, limits)
-    viol = float(np.max(point_violations(c, duration, table, check, limits)))  # its own points and 10 a span
+    viol = float(np.max(point_violations(c, duration, table, check, limits)))  # its own points and the re-check's
     if status is Status.CONVERGED and slowed > 1.01:
         status = Status.LIMITS_VIOLATED
         message = (
