@@ -189,6 +189,12 @@ for backend in opt.BACKENDS:
                         duration=float(res.duration), dtype=str(res.profile.knots.dtype),
                         sim_dtype=str(traj.wheel_rates.dtype), rate=peak(traj.wheel_rates),
                         accel=peak(traj.wheel_accel), jerk=peak(traj.wheel_jerk), speed=peak(traj.speed))
+# the issue's own blocker: the default course under 10 / 20 / 50 (its float32 table once ended in g = 0)
+f, track = jb.Formation(), jb.corner_track()
+res = opt.time_optimal(f, track, jb.WheelLimits(10.0, 20.0, max_jerk=50.0), "casadi", spans={N})
+traj = jb.simulate(f, track, res.profile, dt=float(res.duration) / {NS}, n_steps={NS})
+out["corner_track"] = dict(status=str(res.status), limits_hold=bool(res.limits_hold), message=res.message,
+                           rate=peak(traj.wheel_rates), accel=peak(traj.wheel_accel), jerk=peak(traj.wheel_jerk))
 print(json.dumps(out))
 """
 
@@ -225,9 +231,18 @@ def every_limit(formation, track):
     out = {("float64", "casadi"): _outcome(res, traj)}
     stdout, stderr = child.communicate(timeout=600)
     assert child.returncode == 0, stderr[-3000:]
-    for backend, outcome in json.loads(stdout.strip().splitlines()[-1]).items():
-        out["float32", backend] = outcome
+    for key, outcome in json.loads(stdout.strip().splitlines()[-1]).items():
+        out["float32", key] = outcome
     return out
+
+
+def test_float32_default_course_under_a_jerk_limit_holds(every_limit):
+    """The issue's blocker as reported (CasADi, jb.corner_track(), WheelLimits(10, 20, max_jerk=50), float32):
+    re-simulated it peaked at 191.9 rad/s³; with the float32 path table's last station fixed it holds (red with
+    the old 1e-9 end padding: 96.6 rad/s³ at these spans)."""
+    got = every_limit["float32", "corner_track"]
+    assert got["status"] == "converged" and got["limits_hold"], got["message"]
+    assert got["rate"] <= 10.0 * 1.01 and got["accel"] <= 20.0 * 1.01 and got["jerk"] <= 50.0 * 1.01
 
 
 @pytest.mark.parametrize(("dtype", "backend"), [("float64", "casadi"), ("float32", "casadi"), ("float32", "optax")])
@@ -246,7 +261,7 @@ def test_every_limit_holds_when_re_simulated_in_the_result_dtype(every_limit, so
 
 
 def test_every_limit_backends_and_dtypes_agree(every_limit):
-    durations = {key: got["duration"] for key, got in every_limit.items()}
+    durations = {key: got["duration"] for key, got in every_limit.items() if key[1] in opt.BACKENDS}
     reference = durations["float64", "casadi"]
     for key, value in durations.items():
         assert value == pytest.approx(reference, rel=2e-3 if key[1] == "optax" else 1e-3), key
