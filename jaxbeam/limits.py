@@ -187,16 +187,24 @@ class LimitReport:
         raise KeyError(f"{limit!r} is not set in these limits; set ones: {[p.limit for p in self.peaks]}")
 
 
+def cruise_needs(speed: float, radius: float, max_rate: float) -> str | None:
+    """THE straight-line reason a rate limit cannot hold: on a straight every wheel turns at v/r, so a speed of M
+    with v/r above ``max_rate`` exceeds it whatever the geometry. The sentence in numbers, or ``None``."""
+    if not speed / radius > max_rate * (1 + TOLERANCE):
+        return None
+    return (
+        f"the speed of M alone, {speed:.3g} m/s, needs v/r = {speed / radius:.3g} rad/s on every wheel on a "
+        f"straight (r = {radius:g} m); max_rate is {max_rate:g}: lower the speed to at most {max_rate * radius:.3g} "
+        "m/s or raise max_rate"
+    )
+
+
 def _reason(limit, value, peak_speed, peak_accel, radius, speed_there, turn_there):
     """Why a wheel limit cannot hold: when the motion of M alone needs more than it allows on a straight (there
     every wheel turns at v/r and accelerates at a/r), that in numbers; else, for a rate or acceleration, the
     motion at the peak (speed of M and turn rate of the beam). ``None`` for the jerk and speed limits."""
-    if limit == "max_rate" and peak_speed / radius > value * (1 + TOLERANCE):
-        return (
-            f"the speed of M alone, {peak_speed:.3g} m/s, needs v/r = {peak_speed / radius:.3g} rad/s on every wheel "
-            f"on a straight (r = {radius:g} m); max_rate is {value:g}: lower the speed to at most "
-            f"{value * radius:.3g} m/s or raise max_rate"
-        )
+    if limit == "max_rate" and cruise_needs(peak_speed, radius, value) is not None:
+        return cruise_needs(peak_speed, radius, value)
     if limit == "max_accel" and peak_accel / radius > value * (1 + TOLERANCE):
         return (
             f"the path acceleration of M alone, {peak_accel:.3g} m/s², needs a/r = {peak_accel / radius:.3g} rad/s² "

@@ -24,7 +24,7 @@ import numpy as np
 
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.formation import Formation
-from jaxbeam.limits import TOLERANCE, LimitReport, TracedLimits, WheelLimits, limit_report
+from jaxbeam.limits import TOLERANCE, LimitReport, TracedLimits, WheelLimits, cruise_needs, limit_report
 
 __all__ = ["JACKKNIFE_BOUND", "Assessment", "Metrics", "assess", "empty", "fold", "reduce", "sample_metrics"]
 
@@ -284,13 +284,8 @@ def limit_summary(formations: Formation, metrics: Metrics, limits: WheelLimits) 
             lines.append(f"{int(over.sum())} exceed {name} = {value:g} {units[name]} ({excess})")
     out = [f"{int(within.sum())} of {within.size} formations keep every limit", *lines]
     speed = np.atleast_1d(np.asarray(metrics.peak_speed, float))
-    straight = speed / radius
-    if (straight > limits.max_rate * (1 + TOLERANCE)).any():
-        k = int(np.argmax(straight > limits.max_rate * (1 + TOLERANCE)))
-        count = int(np.sum(straight > limits.max_rate * (1 + TOLERANCE)))
-        out.append(
-            f"for {count} of them the speed of M alone, {speed[k]:.3g} m/s, needs v/r = {straight[k]:.3g} rad/s on "
-            f"every wheel on a straight (r = {radius[k]:g} m) while max_rate is {limits.max_rate:g}: lower the "
-            "peak speed or raise max_rate"
-        )
+    reasons = [cruise_needs(v, r, limits.max_rate) for v, r in zip(speed, radius, strict=True)]
+    explained = [r for r in reasons if r is not None]
+    if explained:
+        out.append(f"for {len(explained)} of them {explained[0]}")
     return out
