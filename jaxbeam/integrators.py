@@ -1,12 +1,14 @@
 """Fixed-step integrators, chosen by static configuration (hashable objects, not traced values).
 
-Each has ``step(fn, t, y, dt) -> y_next`` for a pytree state ``y`` and ``fn(t, y) -> dy/dt`` of the same
-structure, and its ``order`` (global error O(dt^order)).
+Each has ``step(fn, t, y, dt, first=None) -> y_next`` for a pytree state ``y`` and ``fn(t, y) -> dy/dt`` of the
+same structure (``first``: ``fn(t, y)`` when the caller has it already), and its ``order`` (global error
+O(dt^order)). Stages at the same time get the same ``t`` object, so ``fn`` may share work between them.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import inspect
 
 import jax
 
@@ -23,8 +25,8 @@ class Euler:
 
     order: int = 1
 
-    def step(self, fn, t, y, dt):
-        return _axpy(dt, fn(t, y), y)
+    def step(self, fn, t, y, dt, first=None):
+        return _axpy(dt, fn(t, y) if first is None else first, y)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,8 +35,8 @@ class Heun:
 
     order: int = 2
 
-    def step(self, fn, t, y, dt):
-        k1 = fn(t, y)
+    def step(self, fn, t, y, dt, first=None):
+        k1 = fn(t, y) if first is None else first
         k2 = fn(t + dt, _axpy(dt, k1, y))
         return jax.tree.map(lambda yi, a, b: yi + dt / 2 * (a + b), y, k1, k2)
 
@@ -45,12 +47,21 @@ class RK4:
 
     order: int = 4
 
-    def step(self, fn, t, y, dt):
-        k1 = fn(t, y)
-        k2 = fn(t + dt / 2, _axpy(dt / 2, k1, y))
-        k3 = fn(t + dt / 2, _axpy(dt / 2, k2, y))
+    def step(self, fn, t, y, dt, first=None):
+        k1 = fn(t, y) if first is None else first
+        mid = t + dt / 2
+        k2 = fn(mid, _axpy(dt / 2, k1, y))
+        k3 = fn(mid, _axpy(dt / 2, k2, y))
         k4 = fn(t + dt, _axpy(dt, k3, y))
         return jax.tree.map(lambda yi, a, b, c, d: yi + dt / 6 * (a + 2 * b + 2 * c + d), y, k1, k2, k3, k4)
+
+
+def step(integrator, fn, t, y, dt, first):
+    """``integrator.step`` given the first stage ``first = fn(t, y)`` where the integrator takes it (a user's
+    integrator with the plain ``step(fn, t, y, dt)`` recomputes it)."""
+    if "first" in inspect.signature(integrator.step).parameters:
+        return integrator.step(fn, t, y, dt, first=first)
+    return integrator.step(fn, t, y, dt)
 
 
 _BY_NAME = {"euler": Euler(), "heun": Heun(), "rk4": RK4()}

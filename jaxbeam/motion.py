@@ -17,6 +17,7 @@ concrete leaves without staging, so a motion closed over inside ``jit`` knows ho
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -53,19 +54,23 @@ class Motion:
         """The times (K+1,) at which the motion's pieces join; the last is its end."""
         raise NotImplementedError
 
-    def at(self, t):
-        """``(pose, twist, acceleration, jerk)`` at times ``t`` (any shape), each ``t.shape + (3,)``."""
+    def derivatives(self, t, order: int = 3):
+        """The pose (…, 3) and its first ``order`` time derivatives at times ``t`` (any shape): ``(pose, twist,
+        acceleration, jerk)`` for ``order`` 3. Above the twist by forward-mode AD of :meth:`pose_twist` (one
+        nested JVP gives them all)."""
         t = jnp.asarray(t, jnp.result_type(t, float))
 
-        def twist(t):
-            return self.pose_twist(t)[1]
+        def up_to(order, t):
+            if order == 1:
+                return self.pose_twist(t)
+            value, rate = jax.jvp(partial(up_to, order - 1), (t,), (jnp.ones_like(t),))
+            return (*value, rate[-1])
 
-        def accel(t):
-            return jax.jvp(twist, (t,), (jnp.ones_like(t),))
+        return up_to(max(int(order), 1), t)[: int(order) + 1]
 
-        pose, vel = self.pose_twist(t)
-        (_, acc), (_, jerk) = jax.jvp(accel, (t,), (jnp.ones_like(t),))
-        return pose, vel, acc, jerk
+    def at(self, t):
+        """``(pose, twist, acceleration, jerk)`` at times ``t`` (any shape), each ``t.shape + (3,)``."""
+        return self.derivatives(t, 3)
 
     @property
     def duration(self) -> float:
@@ -183,8 +188,8 @@ class SplineMotion(Motion):
         pose, twist = _piecewise.evaluate(self.knots, self.coeffs, t, 1)
         return pose, twist
 
-    def at(self, t):
-        return _piecewise.evaluate(self.knots, self.coeffs, t, 3)
+    def derivatives(self, t, order: int = 3):
+        return _piecewise.evaluate(self.knots, self.coeffs, t, int(order))
 
     def progress(self, t):
         t = jnp.asarray(t)

@@ -26,7 +26,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
-from jaxbeam import _checks
+from jaxbeam import _checks, integrators
 from jaxbeam._numerics import safe_norm
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.formation import Formation
@@ -87,63 +87,88 @@ class Emulation:
     max_drift: jax.Array
 
 
-def _ik_flow(formation, motion):
-    """IK along the commanded motion as a function of (t, β_f), and its exact total time derivatives.
+def _ik_rates_and_derivatives(formation, pose_jet, beta_f, order):
+    """IK at one motion sample and the exact total time derivatives of its wheel rates along the flow.
 
-    Returns ``rates(t, β_f) -> (α̇, β̇_f)`` and ``derivatives(t, β_f, order) -> (α̇, α̈[, α⃛])``, the latter by
-    nested JVPs along the flow (1, β̇_f) — no finite differences.
+    Args:
+        pose_jet: ``(pose, twist, acceleration[, jerk])`` of the motion at the sample (:meth:`Motion.derivatives`).
+        beta_f: junction angles there, (n,). order: 1 for (α̇, β̇_f, α̈); 2 adds α⃛ (needs the jerk).
+
+    Returns:
+        ``(α̇, β̇_f, α̈, α⃛ or None)``. Time derivatives are JVPs of the IK along (twist, β̇_f, acceleration[,
+        jerk]), the tangent of β_f being β̇_f itself (so the second JVP sees β̈_f): no finite differences, and
+        the motion is differentiated once, by the motion itself.
     """
 
-    def rates(t, beta_f):
-        pose, twist = motion.pose_twist(t)
+    def ik(pose, beta_f, twist):
         return inverse_kinematics(formation, pose, beta_f, twist)
 
-    def first(t, beta_f):
-        (w, bd), (w_dot, bd_dot) = jax.jvp(rates, (t, beta_f), (jnp.ones_like(t), rates(t, beta_f)[1]))
-        return (w, bd, w_dot), (w_dot, bd_dot)
+    def first(pose, beta_f, twist, acc):
+        (w, bd), push = jax.linearize(ik, pose, beta_f, twist)
+        w_dot, _ = push(twist, bd, acc)
+        return w, bd, w_dot
 
-    def derivatives(t, beta_f, order):
-        if order == 1:
-            w, _, w_dot = first(t, beta_f)[0]
-            return w, w_dot
-        bd = rates(t, beta_f)[1]
-        ((w, _, w_dot), _), ((_, _, w_ddot), _) = jax.jvp(first, (t, beta_f), (jnp.ones_like(t), bd))
-        return w, w_dot, w_ddot
-
-    return rates, derivatives
+    pose, twist, acc = pose_jet[:3]
+    if order == 1:
+        w, bd, w_dot = first(pose, beta_f, twist, acc)
+        return w, bd, w_dot, None
+    bd = ik(pose, beta_f, twist)[1]
+    (w, bd, w_dot), (_, _, w_ddot) = jax.jvp(first, (pose, beta_f, twist, acc), (twist, bd, acc, pose_jet[3]))
+    return w, bd, w_dot, w_ddot
 
 
 def _ik_source(formation, motion, beta_f0, dt, integrator, order):
     """(y0, advance): the IK flow as a source of samples; ``order`` 2 computes jerks, 1 leaves them NaN.
 
     ``advance(y, k) -> (y_next, sample_k)``: the sample at t = k·dt from the state y there, and the state one
-    integrator step later.
+    integrator step later. The sample's IK rates are the integrator's first stage, and stages at one time share
+    one evaluation of the motion (RK4's two midpoint stages).
     """
-    rates, derivatives = _ik_flow(formation, motion)
-
-    def deriv(t, y):
-        w, bd = rates(t, y[0])
-        return bd, w
 
     def advance(y, k):
         t = k * dt
         beta_f, alpha = y
         s, speed = motion.progress(t)
-        pose, twist = motion.pose_twist(t)
-        w, bd = rates(t, beta_f)
-        if order == 2:
-            _, w_dot, w_ddot = derivatives(t, beta_f, 2)
-        else:
-            (_, w_dot), w_ddot = derivatives(t, beta_f, 1), jnp.full_like(w, jnp.nan)
-        sample = Trajectory(t, s, speed, pose, twist, beta_f, bd, alpha, w, w_dot, w_ddot)
-        return integrator.step(deriv, t, y, dt), sample
+        jet = motion.derivatives(t, order + 1)
+        w, bd, w_dot, w_ddot = _ik_rates_and_derivatives(formation, jet, beta_f, order)
+        if w_ddot is None:
+            w_ddot = jnp.full_like(w, jnp.nan)
+        sample = Trajectory(t, s, speed, jet[0], jet[1], beta_f, bd, alpha, w, w_dot, w_ddot)
+        poses = {}  # the motion at each stage time, by the identity of the (traced) time the integrator passes
+
+        def deriv(tau, y):
+            if id(tau) not in poses:
+                poses[id(tau)] = (tau, motion.pose_twist(tau))
+            pose, twist = poses[id(tau)][1]
+            w, bd = inverse_kinematics(formation, pose, y[0], twist)
+            return bd, w
+
+        return integrators.step(integrator, deriv, t, y, dt, (bd, w)), sample
 
     return (beta_f0, jnp.zeros((formation.n_robots, 2), beta_f0.dtype)), advance
 
 
-def _emulator_step(formation, integrator, y: State, a: Trajectory, b: Trajectory, dt) -> State:
-    """One FK step from sample ``a`` to ``b``: wheel rates between them by cubic Hermite interpolation of the
-    rates and accelerations at both ends."""
+@pytree_dataclass
+class _EmulatedSample:
+    """The emulator's state at a sample; ``rates``: its FK rates under the sample's commanded wheel rates (the
+    next step's first stage), ``residual`` the FK residual of those rates, ``drift`` of M there."""
+
+    state: State
+    rates: State
+    residual: jax.Array
+    drift: jax.Array
+
+
+def _emulated(formation, y: State, sample: Trajectory) -> _EmulatedSample:
+    twist, beta_f_dot, residual = forward_kinematics(formation, y.pose, y.beta_f, sample.wheel_rates)
+    rates = State(twist, beta_f_dot, sample.wheel_rates)
+    return _EmulatedSample(y, rates, residual, safe_norm(y.pose[:2] - sample.pose[:2]))
+
+
+def _emulator_step(formation, integrator, e: _EmulatedSample, a: Trajectory, b: Trajectory, dt) -> State:
+    """One FK step of the emulated state ``e`` from sample ``a`` to ``b``: wheel rates between them by cubic
+    Hermite interpolation of the rates and accelerations at both ends. The first stage is the FK at ``a`` that
+    ``e`` already holds (the interpolant equals ``a.wheel_rates`` there)."""
 
     def wheel_rates(t):
         x = (t - a.t) / dt
@@ -156,21 +181,7 @@ def _emulator_step(formation, integrator, y: State, a: Trajectory, b: Trajectory
         twist, bd, _ = forward_kinematics(formation, y.pose, y.beta_f, w)
         return State(twist, bd, w)
 
-    return integrator.step(deriv, a.t, y, dt)
-
-
-@pytree_dataclass
-class _EmulatedSample:
-    """The emulator's state at a sample, with the FK residual of the commanded rates and the drift of M there."""
-
-    state: State
-    residual: jax.Array
-    drift: jax.Array
-
-
-def _emulated(formation, y: State, sample: Trajectory) -> _EmulatedSample:
-    _, _, residual = forward_kinematics(formation, y.pose, y.beta_f, sample.wheel_rates)
-    return _EmulatedSample(y, residual, safe_norm(y.pose[:2] - sample.pose[:2]))
+    return integrators.step(integrator, deriv, a.t, e.state, dt, e.rates)
 
 
 def _scan(formation, y0, advance, xs, dt, integrator, *, emulator: bool, fold=None, init=None):
@@ -195,7 +206,7 @@ def _scan(formation, y0, advance, xs, dt, integrator, *, emulator: bool, fold=No
         if emulator:
             prev = jax.tree.map(lambda a, b: jnp.where(started, a, b), prev, sample)
             start = State(sample.pose, sample.beta_f, sample.wheel_angles)
-            state = _emulator_step(formation, integrator, e.state, prev, sample, dt)
+            state = _emulator_step(formation, integrator, e, prev, sample, dt)
             state = jax.tree.map(lambda a, b: jnp.where(started, a, b), state, start)
             e = _emulated(formation, state, sample)
         record = (sample, e if emulator else None)

@@ -35,6 +35,7 @@ def test_sweep_equals_simulate_emulate_assess_per_formation(short_course, batch)
                 np.asarray(getattr(m, name)[i], float),
                 np.asarray(getattr(expected, name), float),
                 rtol=1e-9,
+                atol=1e-14,  # the drift is ~1e-7 m: roundoff of the batched and the single programs differs
                 err_msg=name,
             )
     assert np.asarray(m.within_limits).tolist().count(True) not in (0, 3)  # the limits split this batch
