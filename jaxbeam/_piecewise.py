@@ -8,6 +8,8 @@ its end value and every derivative is zero: the thing described is at rest there
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -46,7 +48,11 @@ def evaluate(knots, coeffs, t, order: int):
     Returns:
         A tuple of ``order + 1`` arrays, each ``t.shape + trailing``: p, ṗ, p̈, … (derivatives 0 outside).
     """
-    t = jnp.asarray(t)
+    return _evaluate(knots, coeffs, jnp.asarray(t), int(order))
+
+
+@partial(jax.jit, static_argnames=("order",))  # inlined into a caller's trace; one program per shape when eager
+def _evaluate(knots, coeffs, t, order):
     degree = coeffs.shape[1] - 1
     trailing = coeffs.shape[2:]
     k = piece_index(knots, t)

@@ -9,10 +9,14 @@ Conventions: ``pose = (x_M, y_M, φ)`` (m, m, rad); ``beta_f`` (n,) are the junc
 headings relative to the beam (global heading β_i = φ + β_if, eqs 30–31); ``twist = (ẋ_M, ẏ_M, φ̇)``;
 ``wheel_rates`` (n, 2) are α̇ in rad/s, column 0 the wheel B at −l1 (α_1i), column 1 the wheel C at +l1 (α_2i);
 positive α̇ rolls the robot forward.
+
+The two solvers check their arguments and call a jitted core (inlined into a caller's trace; an eager call
+compiles one program per shape instead of one per operation).
 """
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from jaxbeam import _checks
@@ -54,6 +58,12 @@ def inverse_kinematics(formation: Formation, pose, beta_f, twist):
     """
     n = formation.n_robots
     pose, beta_f, twist = _checks.shapes(pose=(pose, (3,)), beta_f=(beta_f, (n,)), twist=(twist, (3,)))
+    return _inverse_kinematics(formation, pose, beta_f, twist)
+
+
+@jax.jit
+def _inverse_kinematics(formation, pose, beta_f, twist):
+    n = formation.n_robots
     push = contact_rates(formation, pose, beta_f)
     zero_beta, zero_alpha = jnp.zeros_like(beta_f), jnp.zeros((n, 2), pose.dtype)
     bx, by = push(-twist, zero_beta, zero_alpha)  # what β̇ and α̇ must cancel at each contact, (n, 2) each
@@ -114,6 +124,11 @@ def forward_kinematics(formation: Formation, pose, beta_f, wheel_rates):
     pose, beta_f, wheel_rates = _checks.shapes(
         pose=(pose, (3,)), beta_f=(beta_f, (n,)), wheel_rates=(wheel_rates, (n, 2))
     )
+    return _forward_kinematics(formation, pose, beta_f, wheel_rates)
+
+
+@jax.jit
+def _forward_kinematics(formation, pose, beta_f, wheel_rates):
     push = contact_rates(formation, pose, beta_f)
     zero_pose, zero_beta, zero_alpha = jnp.zeros_like(pose), jnp.zeros_like(beta_f), jnp.zeros_like(wheel_rates)
     jac = [push(e, zero_beta, zero_alpha) for e in jnp.eye(3, dtype=pose.dtype)]  # per unit ẋ_M, ẏ_M, φ̇

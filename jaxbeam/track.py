@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -72,6 +73,8 @@ class Track:
     (P,) in 1/m, start heading ``psi0`` (P,) in rad, and position nodes ``node_s`` (K,), ``node_xy`` (K, 2).
 
     Build one with :func:`make_track` or :func:`corner_track`; it is a pytree of arrays (jit/vmap friendly).
+    Its evaluations run through one jitted function (inlined into a caller's trace), so an eager call compiles
+    one program per shape instead of one per operation.
     """
 
     s0: jax.Array
@@ -88,35 +91,52 @@ class Track:
         return self.s0[-1] + self.piece_length[-1]
 
     def _piece(self, s):
-        idx = jnp.clip(jnp.searchsorted(self.s0, s, side="right") - 1, 0, self.s0.shape[0] - 1)
+        idx = jnp.searchsorted(self.s0, s, side="right", method="compare_all") - 1  # a few dozen pieces at most
+        idx = jnp.clip(idx, 0, self.s0.shape[0] - 1)
         return idx, _clamp((s - self.s0[idx]) / self.piece_length[idx], 0.0, 1.0)
 
     def curvature(self, s):
         """κ(s) in 1/m, vectorised over ``s`` (clipped to [0, length])."""
+        return _evaluate(self, jnp.asarray(s), "curvature")
+
+    def _curvature(self, s):
         idx, u = self._piece(s)
         return self.kappa_a[idx] + (self.kappa_b[idx] - self.kappa_a[idx]) * _smoothstep(u)
 
     def heading(self, s):
         """Path heading ψ(s) in rad (= the beam angle φ when M moves along the beam axis)."""
+        return _evaluate(self, jnp.asarray(s), "heading")
+
+    def _heading(self, s):
         idx, u = self._piece(s)
         ka, kb, ln = self.kappa_a[idx], self.kappa_b[idx], self.piece_length[idx]
         return self.psi0[idx] + ln * (ka * u + (kb - ka) * _smoothstep_integral(u))
 
     def position(self, s):
         """Position of M, shape (..., 2), metres."""
+        return _evaluate(self, jnp.asarray(s), "position")
+
+    def _position(self, s):
         s = _clamp(s, 0.0, self.length)
         k = jnp.clip(jnp.searchsorted(self.node_s, s, side="right") - 1, 0, self.node_s.shape[0] - 1)
         a = self.node_s[k]
         half = (s - a) / 2
         nodes = a[..., None] + half[..., None] * (1.0 + jnp.asarray(_GL_X))
-        psi = self.heading(nodes)
+        psi = self._heading(nodes)
         w = jnp.asarray(_GL_W) * half[..., None]
         return self.node_xy[k] + jnp.stack([jnp.sum(w * jnp.cos(psi), -1), jnp.sum(w * jnp.sin(psi), -1)], -1)
 
     def at(self, s):
         """``(xy (..., 2), heading (...), curvature (...))`` at arc length ``s`` (any shape), vectorised."""
-        s = jnp.asarray(s)
-        return self.position(s), self.heading(s), self.curvature(s)
+        return _evaluate(self, jnp.asarray(s), "at")
+
+    def _at(self, s):
+        return self._position(s), self._heading(s), self._curvature(s)
+
+
+@partial(jax.jit, static_argnames=("what",))
+def _evaluate(track: Track, s, what: str):
+    return getattr(track, f"_{what}")(s)
 
 
 def _pieces(segments: Sequence[Straight | Corner]):
