@@ -1,9 +1,9 @@
 """jaxbeam: differentiable kinematics of differential-drive robot formations carrying a rigid beam.
 
 The public surface, in the order data flows through it: formation → dh → constraints → kinematics →
-track/profile/motion → rollout → metrics/sweep (grid) → optimize → commands/plot/cli (``jb.plot`` is imported on
-first use, so ``import jaxbeam`` does not import matplotlib). ``jb.paper`` holds the paper's closed
-forms as printed: a test oracle, not part of the model.
+track/profile/motion → rollout → geometry (footprints, corridors, clearance) → metrics/sweep (grid) → optimize →
+commands/plot/cli (``jb.plot`` is imported on first use, so ``import jaxbeam`` does not import matplotlib).
+``jb.paper`` holds the paper's closed forms as printed: a test oracle, not part of the model.
 """
 
 import importlib
@@ -14,6 +14,7 @@ from jaxbeam.batch import SweepMetrics, sweep
 from jaxbeam.commands import Commands, export_commands
 from jaxbeam.constraints import VelocityBasis, constraint_matrix, slip_velocities, velocity_basis
 from jaxbeam.formation import Formation, stack
+from jaxbeam.geometry import Clearance, Corridor, Footprint, clearance, corridor, footprint_polygons, hallway
 from jaxbeam.grid import Grid, grid
 from jaxbeam.integrators import RK4, Euler, Heun
 from jaxbeam.kinematics import (
@@ -44,12 +45,14 @@ def __getattr__(name):
 
 
 __all__ = [
-    "RK4",
     "Assessment",
+    "Clearance",
     "Commands",
     "Corner",
+    "Corridor",
     "Emulation",
     "Euler",
+    "Footprint",
     "Formation",
     "Grid",
     "Heun",
@@ -59,6 +62,7 @@ __all__ = [
     "Motion",
     "PathMotion",
     "Profile",
+    "RK4",
     "SplineMotion",
     "State",
     "Straight",
@@ -69,15 +73,19 @@ __all__ = [
     "WheelLimits",
     "assess",
     "beam_motion",
+    "clearance",
     "constraint_matrix",
     "corner_track",
+    "corridor",
     "dh",
     "emulate",
     "export_commands",
+    "footprint_polygons",
     "forward_kinematics",
     "forward_kinematics_global",
     "global_to_junction",
     "grid",
+    "hallway",
     "inverse_kinematics",
     "inverse_kinematics_global",
     "junction_to_global",

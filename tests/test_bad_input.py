@@ -257,6 +257,22 @@ def _rows():
         ("tracking spans 0", lambda: _tracking(spans=0), ValueError, "spans=0"),
         ("tracking option typo", lambda: _tracking(options={"outr": 3}), ValueError, "outr.*choose from"),
         ("tracking casadi option", lambda: _tracking(backend="casadi", options={"lr": 0.1}), ValueError, "lr"),
+        ("corridor empty", lambda: jb.Corridor([]), ValueError, "non-empty list of polylines"),
+        ("corridor wall 3 columns", lambda: jb.Corridor([np.zeros((3, 3))]), ValueError, r"walls\[0\] has shape"),
+        ("corridor wall one point", lambda: jb.Corridor([np.zeros((1, 2))]), ValueError, "K >= 2"),
+        ("corridor wall NaN", lambda: jb.Corridor([[[0, 0], [NAN, 1]]]), ValueError, "non-finite"),
+        ("corridor repeated point", lambda: jb.Corridor([[[0, 0], [1, 1], [1, 1]]]), ValueError, "repeats point 1"),
+        ("corridor wall strings", lambda: jb.Corridor([["a", "b"]]), ValueError, "not an array of numbers"),
+        ("footprint body_length 0", lambda: jb.Footprint(body_length=0.0), ValueError, "body_length=0.0"),
+        ("footprint beam_width negative", lambda: jb.Footprint(beam_width=-1.0), ValueError, "beam_width=-1.0"),
+        ("footprint body_offset inf", lambda: jb.Footprint(body_offset=INF), ValueError, "body_offset=inf"),
+        ("corridor width 0", lambda: jb.corridor(TRACK, 0.0), ValueError, "width=0.0"),
+        ("corridor track type", lambda: jb.corridor("track", 1.0), ValueError, "must be a jaxbeam Track"),
+        ("hallway angle", lambda: jb.hallway(0.6, angle=4.0), ValueError, "angle=4.0"),
+        ("hallway corner", lambda: jb.hallway(0.6, corner=(0, 0, 0)), ValueError, "corner="),
+        ("footprint_polygons beta_f", lambda: jb.footprint_polygons(F, z3, z3), ValueError, r"beta_f \(3,\)"),
+        ("clearance traj type", lambda: jb.clearance(F, object(), jb.hallway(1.0)), ValueError, "has no t"),
+        ("clearance corridor type", lambda: jb.clearance(F, None, "walls"), ValueError, "must be a jaxbeam Corridor"),
     ]
 
 
