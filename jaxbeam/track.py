@@ -18,6 +18,7 @@ Default corner course (our choice; the paper's figures give no dimensions): star
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from functools import partial
 
@@ -28,7 +29,7 @@ import numpy as np
 from jaxbeam._checks import positive
 from jaxbeam._pytree import pytree_dataclass
 
-__all__ = ["Corner", "Straight", "Track", "corner_track", "make_track"]
+__all__ = ["Corner", "Straight", "Track", "corner_track", "make_track", "track_from_waypoints"]
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
 _NODE_SPACING = 0.05
@@ -222,3 +223,78 @@ def corner_track(segments: Sequence[Straight | Corner] | None = None, start=(0.0
             Straight(2.0),
         ]
     return make_track(segments, start)
+
+
+def _corner_reach(radius: float, angle: float, transition: float) -> float:
+    """Distance from a corner's vertex back to where it starts (and on to where it ends): the tangent length of a
+    C2 corner of ``radius``, signed ``angle`` and ``transition`` (the corner alone, integrated like any track)."""
+    corner = make_track([Corner(radius, abs(angle), transition)])
+    end = np.asarray(corner.position(corner.length))
+    return float(end[1] / math.sin(abs(angle)))  # the exit line meets the entry line (the x axis) at the vertex
+
+
+def track_from_waypoints(points, radius, *, transition=None) -> Track:
+    """A track through a polyline's end points, each interior vertex rounded by a C2 corner.
+
+    Every interior vertex j becomes a :class:`Corner` of ``radius`` turning by the polyline's angle there, placed
+    so that it leaves and rejoins the two legs tangentially (straight legs in between); collinear vertices are
+    passed straight. The track starts at ``points[0]`` heading along the first leg and ends at ``points[-1]``.
+
+    Args:
+        points: (K, 2) waypoints, m (K ≥ 2; consecutive points distinct; no U-turns).
+        radius: corner radius, m: one number or one per interior vertex (K − 2,).
+        transition: curvature ramp length of each corner, m: one number, one per interior vertex, or None for
+            min(0.4 m, |θ|·R/2) at each (our default: at most the default course's ramp, half the corner's turn).
+
+    Raises:
+        ValueError: a radius that does not fit between its neighbours (the error names the leg, its length and
+            the room its corners need), a U-turn, bad points, radii or transitions.
+    """
+    p = np.asarray(points, dtype=float) if not isinstance(points, str) else np.zeros((0,))
+    if p.ndim != 2 or p.shape[1:] != (2,) or p.shape[0] < 2 or not np.all(np.isfinite(p)):
+        raise ValueError(f"points has shape {p.shape}; give (K, 2) finite waypoints in metres with K >= 2")
+    legs = np.diff(p, axis=0)
+    lengths = np.linalg.norm(legs, axis=1)
+    if np.any(lengths == 0):
+        raise ValueError(f"points[{int(np.argmax(lengths == 0)) + 1}] repeats the point before it; drop the duplicate")
+    heading = np.arctan2(legs[:, 1], legs[:, 0])
+    turns = (np.diff(heading) + np.pi) % (2 * np.pi) - np.pi  # signed turn at each interior vertex
+    m = turns.size
+    radii = np.broadcast_to(np.asarray(radius, dtype=float), (m,)) if np.ndim(radius) == 0 else np.asarray(radius)
+    if radii.shape != (m,) or not np.all(np.isfinite(radii)) or np.any(radii <= 0):
+        raise ValueError(
+            f"radius={radius!r} is invalid; give one radius > 0 in metres or one per interior vertex ({m})"
+        )
+    if transition is None:
+        ramps = np.minimum(0.4, np.abs(turns) * radii / 2)
+    else:
+        ramps = np.broadcast_to(np.asarray(transition, dtype=float), (m,)).copy()
+        if not np.all(np.isfinite(ramps)) or np.any(ramps <= 0):
+            raise ValueError(f"transition={transition!r} is invalid; give ramp lengths > 0 in metres, or None")
+    if np.any(np.abs(turns) > np.pi - 1e-6):
+        j = int(np.argmax(np.abs(turns) > np.pi - 1e-6)) + 1
+        raise ValueError(f"points[{j}] reverses the path (a U-turn); a corner cannot round it, add a waypoint")
+    corners = np.abs(turns) > 1e-12
+    reach = np.zeros(m)
+    for j in np.nonzero(corners)[0]:
+        if ramps[j] > abs(turns[j]) * radii[j]:
+            raise ValueError(
+                f"transition={ramps[j]:g} m at points[{j + 1}] is longer than |angle|·radius = "
+                f"{abs(turns[j]) * radii[j]:g} m; shorten it or raise the radius"
+            )
+        reach[j] = _corner_reach(radii[j], turns[j], ramps[j])
+    before = np.concatenate([[0.0], reach])  # room taken at the start of each leg
+    after = np.concatenate([reach, [0.0]])  # and at its end
+    straight = lengths - before - after
+    for i in np.nonzero(straight < -1e-12)[0]:
+        raise ValueError(
+            f"radius does not fit: the leg points[{i}] -> points[{i + 1}] is {lengths[i]:.4g} m long but its corners "
+            f"need {before[i] + after[i]:.4g} m; lower the radius (or the transition) there or move the points apart"
+        )
+    segments = []
+    for i in range(lengths.size):
+        if straight[i] > 1e-12:
+            segments.append(Straight(float(straight[i])))
+        if i < m and corners[i]:
+            segments.append(Corner(float(radii[i]), float(turns[i]), float(ramps[i])))
+    return make_track(segments, start=(p[0, 0], p[0, 1], heading[0]))

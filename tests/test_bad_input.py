@@ -17,6 +17,8 @@ PROF = jb.speed_profile(TRACK, 0.2, max_accel=0.2)
 BATCH = jb.stack([F, F])
 MOTION = jb.PathMotion(TRACK, PROF)
 L = jb.WheelLimits(5, 5)
+WAYPOINTS = jb.track_from_waypoints
+LEG = [[0, 0], [1, 0], [1, 1]]
 NAN, INF = math.nan, math.inf
 opt = jb.optimize
 
@@ -257,6 +259,29 @@ def _rows():
         ("tracking spans 0", lambda: _tracking(spans=0), ValueError, "spans=0"),
         ("tracking option typo", lambda: _tracking(options={"outr": 3}), ValueError, "outr.*choose from"),
         ("tracking casadi option", lambda: _tracking(backend="casadi", options={"lr": 0.1}), ValueError, "lr"),
+        ("waypoints shape", lambda: WAYPOINTS(np.zeros((3, 3)), 0.5), ValueError, "points has shape"),
+        ("waypoints one point", lambda: WAYPOINTS([[0, 0]], 0.5), ValueError, "K >= 2"),
+        ("waypoints repeated", lambda: WAYPOINTS([[0, 0], [0, 0], [1, 0]], 0.5), ValueError, "repeats"),
+        ("waypoints radius 0", lambda: WAYPOINTS(LEG, 0.0), ValueError, "radius="),
+        (
+            "waypoints radii count",
+            lambda: WAYPOINTS(LEG, [0.2, 0.3]),
+            ValueError,
+            "one per",
+        ),
+        (
+            "waypoints radius too big",
+            lambda: WAYPOINTS(LEG, 0.8),
+            ValueError,
+            "does not fit",
+        ),
+        ("waypoints U-turn", lambda: WAYPOINTS([[0, 0], [1, 0], [0, 0]], 0.2), ValueError, "U-turn"),
+        (
+            "waypoints ramp too long",
+            lambda: WAYPOINTS([[0, 0], [5, 0], [5, 5]], 0.5, transition=2.0),
+            ValueError,
+            "longer than",
+        ),
         ("corridor empty", lambda: jb.Corridor([]), ValueError, "non-empty list of polylines"),
         ("corridor wall 3 columns", lambda: jb.Corridor([np.zeros((3, 3))]), ValueError, r"walls\[0\] has shape"),
         ("corridor wall one point", lambda: jb.Corridor([np.zeros((1, 2))]), ValueError, "K >= 2"),

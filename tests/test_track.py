@@ -54,3 +54,46 @@ def test_curvature_is_c2_at_every_piece_join(track):
     for fn in (track.curvature, d1, jax.grad(d1)):
         g = jax.jit(jax.vmap(fn))
         np.testing.assert_allclose(g(joins - 1e-9), g(joins + 1e-9), atol=1e-6)
+
+
+def test_waypoint_track_ends_on_the_last_point_along_the_last_leg():
+    points = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [4.0, 2.5], [4.0, 0.5]])
+    track = jb.track_from_waypoints(points, radius=[0.5, 0.7, 0.3])
+    np.testing.assert_allclose(track.position(track.length), points[-1], atol=1e-9)
+    assert math.remainder(float(track.heading(track.length)) + np.pi / 2, 2 * np.pi) == pytest.approx(0.0, abs=1e-9)
+    s = np.linspace(0.0, float(track.length), 4001)  # on its straights M lies on the polyline itself
+    xy = np.asarray(track.position(jnp.asarray(s)))
+    straight = np.abs(np.asarray(track.curvature(jnp.asarray(s)))) == 0
+    d = np.min([_point_to_segment(xy[straight], a, b) for a, b in zip(points[:-1], points[1:], strict=True)], 0)
+    assert straight.sum() > 1000 and d.max() < 1e-9
+
+
+def _point_to_segment(p, a, b):
+    t = np.clip(((p - a) @ (b - a)) / ((b - a) @ (b - a)), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[:, None] * (b - a)), axis=1)
+
+
+def test_waypoint_track_length_is_the_fillet_length_and_its_corners_are_c2():
+    points = [[0.0, 0.0], [3.0, 0.0], [3.0, 3.0], [0.5, 4.0]]
+    legs = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    d = np.diff(points, axis=0)
+    turns = [abs(math.atan2(a[0] * b[1] - a[1] * b[0], a @ b)) for a, b in zip(d[:-1], d[1:], strict=True)]
+    radius = 0.6
+    thin = jb.track_from_waypoints(points, radius=radius, transition=1e-6)  # nearly circular arcs
+    fillet = legs.sum() - sum(2 * radius * math.tan(t / 2) - radius * t for t in turns)
+    assert float(thin.length) == pytest.approx(fillet, abs=1e-6)
+    track = jb.track_from_waypoints(points, radius=radius)  # C2 ramps of min(0.4, |θ|R/2)
+    joins = np.asarray(track.s0[1:])
+    eps = 1e-7
+    for s in joins:  # κ continuous, and κ' = κ'' = 0 from both sides (the smoothstep's flat ends)
+        k = [float(track.curvature(s + d)) for d in (-2 * eps, -eps, eps, 2 * eps)]
+        assert max(k) - min(k) < 1e-5
+    kappa = jax.vmap(jax.grad(track.curvature))(jnp.asarray(joins))
+    np.testing.assert_allclose(kappa, 0.0, atol=1e-6)
+    assert float(jnp.max(jnp.abs(track.curvature(jnp.linspace(0, track.length, 2000))))) == pytest.approx(1 / radius)
+
+
+def test_collinear_waypoints_pass_straight():
+    track = jb.track_from_waypoints([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]], radius=0.5)
+    assert float(track.length) == pytest.approx(2 * math.sqrt(2))
+    assert float(jnp.max(jnp.abs(track.curvature(jnp.linspace(0, track.length, 100))))) == 0.0
