@@ -18,6 +18,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxbeam import _checks
 from jaxbeam.formation import Formation
+from jaxbeam.geometry import Corridor, Footprint, check_space
 from jaxbeam.grid import Grid
 from jaxbeam.integrators import resolve
 from jaxbeam.limits import TracedLimits, WheelLimits
@@ -32,25 +33,39 @@ __all__ = ["SweepMetrics", "sweep"]
 SweepMetrics = Metrics  # the per-formation result of a sweep: jaxbeam.metrics.Metrics with (B,) arrays
 
 
-def _metrics_one(formation, motion, beta_f0, dt, limits, *, n_steps, integrator, jerk):
+def _metrics_one(formation, motion, beta_f0, dt, limits, space, *, n_steps, integrator, jerk):
     """One formation's metrics: :func:`jaxbeam.rollout.streamed` with the emulator beside it, each sample's
     :func:`~jaxbeam.metrics.sample_metrics` folded into running reductions (no trajectory is stored)."""
 
     def reduce(acc, sample, emulated):
-        return fold(acc, sample_metrics(formation, sample, emulated, limits=limits, beta_bound=JACKKNIFE_BOUND))
+        metrics = sample_metrics(
+            formation,
+            sample,
+            emulated,
+            limits=limits,
+            beta_bound=JACKKNIFE_BOUND,
+            corridor=space[0],
+            footprint=space[1],
+        )
+        return fold(acc, metrics)
 
     init = empty(beta_f0.dtype)
     return streamed(formation, motion, beta_f0, dt, n_steps, integrator, reduce, init, order=2 if jerk else 1)
 
 
 @partial(jax.jit, static_argnames=("n_steps", "integrator", "jerk", "profile_batched"))
-def _sweep_batch(formations, track, profile, beta_f0, dt, limits, *, n_steps, integrator, jerk, profile_batched):
+def _sweep_batch(
+    formations, track, profile, beta_f0, dt, limits, space=(None, None), *, n_steps, integrator, jerk, profile_batched
+):
     """The compiled batch: limits are traced (:class:`~jaxbeam.limits.TracedLimits`), so a new limit value
-    reuses the compilation; only whether a jerk limit exists is static."""
+    reuses the compilation; only whether a jerk limit exists is static. ``space``: (corridor, footprint), traced
+    too (a new corridor of the same size or another footprint reuses it)."""
 
     def one(formation, profile, beta_f0):
         motion = PathMotion(track, profile)
-        return _metrics_one(formation, motion, beta_f0, dt, limits, n_steps=n_steps, integrator=integrator, jerk=jerk)
+        return _metrics_one(
+            formation, motion, beta_f0, dt, limits, space, n_steps=n_steps, integrator=integrator, jerk=jerk
+        )
 
     return jax.vmap(one, in_axes=(0, 0 if profile_batched else None, 0))(formations, profile, beta_f0)
 
@@ -74,6 +89,8 @@ def sweep(
     devices=None,
     chunk_size: int | None = None,
     progress=None,
+    corridor: Corridor | None = None,
+    footprint: Footprint | None = None,
 ) -> SweepMetrics:
     """Metrics of the IK-driven rollout and its FK emulation for every formation of a batch.
 
@@ -94,6 +111,9 @@ def sweep(
         devices: devices to shard the batch over (default all ``jax.devices()``).
         chunk_size: evaluate the batch in chunks of this many formations (bounds memory; drives progress).
         progress: optional callable ``progress(done, total)`` called after each chunk.
+        corridor: optional walls (:class:`~jaxbeam.geometry.Corridor`): fills ``min_clearance``, the least signed
+            distance of any body from any wall over the rollout (m; negative = overlap). footprint: the bodies
+            (:class:`~jaxbeam.geometry.Footprint`, default AmigoBot).
 
     Returns:
         :class:`SweepMetrics` (:class:`jaxbeam.metrics.Metrics`) with (B,) arrays.
@@ -120,6 +140,8 @@ def sweep(
         beta_f0 = jnp.broadcast_to(beta_f0, (b, n))
     if beta_f0.shape != (b, n):
         raise ValueError(f"beta_f0 has shape {beta_f0.shape}; expected ({n},) or ({b}, {n})")
+    check_space(corridor, footprint)
+    space = (corridor, None if corridor is None else Footprint() if footprint is None else footprint)
     jerk = bool(limits is not None and limits.max_jerk is not None) if jerk is None else bool(jerk)
     devices = list(jax.devices() if devices is None else devices)
     mesh = Mesh(np.array(devices), ("batch",))
@@ -142,7 +164,7 @@ def sweep(
         if len(devices) > 1:
             part = _shard(part, mesh)
             prof = _shard(prof, mesh) if profile_batched else prof
-        out = run(part[0], track, prof, part[1], jnp.asarray(dt, dtype), traced)
+        out = run(part[0], track, prof, part[1], jnp.asarray(dt, dtype), traced, space)
         outputs.append(jax.tree.map(lambda x, m=stop - start: np.asarray(x)[:m], out))
         if progress is not None:
             progress(stop, b)

@@ -36,7 +36,17 @@ from jaxbeam.dh import axle_frame, beam_frame, compose, hitch_frame
 from jaxbeam.formation import Formation
 from jaxbeam.track import Track
 
-__all__ = ["Clearance", "Corridor", "Footprint", "clearance", "corridor", "footprint_polygons", "hallway"]
+__all__ = [
+    "Clearance",
+    "Corridor",
+    "Footprint",
+    "check_space",
+    "clearance",
+    "corridor",
+    "footprint_polygons",
+    "hallway",
+    "sample_clearance",
+]
 
 
 @pytree_dataclass
@@ -373,6 +383,22 @@ def body_wall_distances(polygons, corridor_: Corridor):
     flat = polygons.reshape(-1, 4, 2)
     d = jax.vmap(per_segment, in_axes=(0, None))(flat, corridor_.segments)
     return d.reshape(polygons.shape[:-2] + (corridor_.segments.shape[0],))
+
+
+def check_space(corridor, footprint) -> None:
+    """Clear errors for a wrong ``corridor`` / ``footprint`` (of :func:`jaxbeam.assess` and :func:`jaxbeam.sweep`)."""
+    if corridor is not None and not isinstance(corridor, Corridor):
+        raise ValueError(f"corridor={corridor!r:.60} must be a jaxbeam Corridor (see jaxbeam.corridor) or None")
+    if footprint is not None and not isinstance(footprint, Footprint):
+        raise ValueError(f"footprint={footprint!r:.60} must be a jaxbeam Footprint or None")
+    if footprint is not None and corridor is None:
+        raise ValueError("footprint= was given without corridor=: give the walls to measure the clearance from")
+
+
+def sample_clearance(formation: Formation, pose, beta_f, corridor_: Corridor, footprint: Footprint):
+    """The exact signed clearance (scalar, m) of every body from the walls at one state: the per-sample value that
+    :func:`jaxbeam.sweep` folds into ``min_clearance``."""
+    return jnp.min(body_wall_distances(_polygons_one(formation, pose, beta_f, footprint), corridor_))
 
 
 def clearance(

@@ -24,6 +24,7 @@ import numpy as np
 
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.formation import Formation
+from jaxbeam.geometry import Corridor, Footprint, check_space, sample_clearance
 from jaxbeam.limits import TOLERANCE, LimitReport, TracedLimits, WheelLimits, cruise_needs, limit_report
 
 __all__ = ["JACKKNIFE_BOUND", "Assessment", "Metrics", "assess", "empty", "fold", "reduce", "sample_metrics"]
@@ -49,6 +50,8 @@ class Metrics:
         within_limits: bool, every wheel limit held at every sample and the rollout stayed finite (True when
             no limits were given, if finite).
         finite: bool, no NaN/inf appeared in the wheel rates, accelerations or junction angles.
+        min_clearance: min signed distance of the bodies from the walls of a corridor, m (negative: a body
+            overlaps a wall; NaN without a corridor).
     """
 
     peak_wheel_rate: jax.Array
@@ -63,6 +66,7 @@ class Metrics:
     jackknife_time: jax.Array
     within_limits: jax.Array
     finite: jax.Array
+    min_clearance: jax.Array
 
 
 #: The reduction of each metric over samples: a maximum, a minimum (first times are the least time at which
@@ -80,6 +84,7 @@ REDUCTIONS = {
     "jackknife_time": "min",
     "within_limits": "all",
     "finite": "all",
+    "min_clearance": "min",
 }
 _PAIRWISE = {"max": jnp.maximum, "min": jnp.minimum, "all": jnp.logical_and}
 
@@ -105,9 +110,12 @@ def sample_metrics(
     limits: TracedLimits | None = None,
     beta_bound=JACKKNIFE_BOUND,
     speed_tol=SPEED_TOL,
+    corridor: Corridor | None = None,
+    footprint: Footprint | None = None,
 ) -> Metrics:
     """The metrics at one sample (a :class:`~jaxbeam.rollout.Trajectory` row and, optionally, the emulator's
-    state there: anything with ``residual`` and ``drift``)."""
+    state there: anything with ``residual`` and ``drift``); with a ``corridor``, the bodies' clearance from its
+    walls (:func:`jaxbeam.geometry.sample_clearance`; ``footprint`` default AmigoBot)."""
     w, acc, jerk, beta = sample.wheel_rates, sample.wheel_accel, sample.wheel_jerk, sample.beta_f
     peak_rate, peak_accel, peak_jerk = (jnp.max(jnp.abs(x)) for x in (w, acc, jerk))
     wrapped = jnp.max(jnp.abs(jnp.arctan2(jnp.sin(beta), jnp.cos(beta))))  # a robot that swung round is aligned
@@ -139,6 +147,9 @@ def sample_metrics(
         jackknife_time=jnp.where(wrapped > beta_bound, sample.t, inf),
         within_limits=within,
         finite=finite,
+        min_clearance=nan
+        if corridor is None
+        else sample_clearance(formation, sample.pose, beta, corridor, Footprint() if footprint is None else footprint),
     )
 
 
@@ -218,6 +229,8 @@ def assess(
     limits: WheelLimits | None = None,
     beta_bound: float = JACKKNIFE_BOUND,
     speed_tol: float = SPEED_TOL,
+    corridor: Corridor | None = None,
+    footprint: Footprint | None = None,
 ) -> Assessment:
     """Checks a :class:`~jaxbeam.rollout.Trajectory` for reversing robots, jackknifing and non-finite values.
 
@@ -226,15 +239,26 @@ def assess(
             of it (fills ``max_drift`` / ``max_residual``). limits: optional :class:`WheelLimits`: fills
             ``metrics.within_limits`` and ``limits`` (a :class:`~jaxbeam.limits.LimitReport`: which limit is
             exceeded, where, by how much and why; its messages join ``warnings()``). beta_bound: |β_f| bound
-            of a jackknife, rad. speed_tol: m/s.
+            of a jackknife, rad. speed_tol: m/s. corridor, footprint: optional walls and bodies: fill
+            ``metrics.min_clearance`` (see :func:`jaxbeam.clearance` for where and which body).
 
     Returns:
         An :class:`Assessment`; its ``metrics`` equal :func:`jaxbeam.sweep`'s for the same formation.
     """
+    check_space(corridor, footprint)
     traced = None if limits is None else TracedLimits.of(limits, traj.t.dtype)
     emulation = None if emulation is None else _Emulated(emulation.residual, emulation.drift)
     per_sample = jax.vmap(
-        lambda row, emu: sample_metrics(formation, row, emu, limits=traced, beta_bound=beta_bound, speed_tol=speed_tol)
+        lambda row, emu: sample_metrics(
+            formation,
+            row,
+            emu,
+            limits=traced,
+            beta_bound=beta_bound,
+            speed_tol=speed_tol,
+            corridor=corridor,
+            footprint=footprint,
+        )
     )(traj, emulation)
     m = reduce(per_sample)
     return Assessment(

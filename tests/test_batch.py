@@ -15,13 +15,16 @@ import jaxbeam as jb
 from jaxbeam.batch import _sweep_batch
 
 LIMITS = jb.WheelLimits(max_rate=7.8, max_accel=6.0, max_jerk=25.0)  # splits the batch below: 1 of 3 fails
+WIDTH, FP = 0.7, jb.Footprint(body_offset=0.02)  # a corridor that one formation of the batch touches
 
 
 @pytest.fixture(scope="module")
 def batch(short_course):
     track, prof = short_course
     fs = [jb.Formation(hitch_offset=h, half_track=l1) for h, l1 in ((0.05, 0.08), (0.15, 0.1), (0.3, 0.12))]
-    return fs, jb.sweep(jb.stack(fs), track, prof, dt=0.05, limits=LIMITS)
+    return fs, jb.sweep(
+        jb.stack(fs), track, prof, dt=0.05, limits=LIMITS, corridor=jb.corridor(track, WIDTH), footprint=FP
+    )
 
 
 def test_sweep_equals_simulate_emulate_assess_per_formation(short_course, batch):
@@ -29,7 +32,9 @@ def test_sweep_equals_simulate_emulate_assess_per_formation(short_course, batch)
     fs, m = batch
     for i, f in enumerate(fs):
         traj = jb.simulate(f, track, prof, dt=0.05)
-        expected = jb.assess(f, traj, jb.emulate(f, traj), limits=LIMITS).metrics
+        cor = jb.corridor(track, WIDTH)
+        expected = jb.assess(f, traj, jb.emulate(f, traj), limits=LIMITS, corridor=cor, footprint=FP).metrics
+        assert float(m.min_clearance[i]) == pytest.approx(float(jb.clearance(f, traj, cor, FP).min), abs=1e-12)
         for name in expected.__dataclass_fields__:
             np.testing.assert_allclose(
                 np.asarray(getattr(m, name)[i], float),
@@ -39,6 +44,7 @@ def test_sweep_equals_simulate_emulate_assess_per_formation(short_course, batch)
                 err_msg=name,
             )
     assert np.asarray(m.within_limits).tolist().count(True) not in (0, 3)  # the limits split this batch
+    assert np.isfinite(np.asarray(m.min_clearance)).all()
     assert np.all(np.isfinite(np.asarray(m.peak_wheel_jerk)))  # a jerk limit computes jerks
 
 
