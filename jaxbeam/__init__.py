@@ -30,7 +30,16 @@ from jaxbeam.metrics import Assessment, Metrics, assess, limit_summary
 from jaxbeam.motion import Motion, PathMotion, SplineMotion, beam_motion
 from jaxbeam.profile import Profile, speed_profile
 from jaxbeam.rollout import Emulation, State, Trajectory, emulate, rollout, simulate
-from jaxbeam.track import Corner, Straight, Track, corner_track, make_track, track_from_waypoints
+from jaxbeam.track import (
+    Corner,
+    Straight,
+    Track,
+    TrackFit,
+    corner_track,
+    make_track,
+    track_from_samples,
+    track_from_waypoints,
+)
 
 __version__ = "0.1.0"
 
@@ -68,6 +77,7 @@ __all__ = [
     "Straight",
     "SweepMetrics",
     "Track",
+    "TrackFit",
     "Trajectory",
     "VelocityBasis",
     "WheelLimits",
@@ -101,6 +111,7 @@ __all__ = [
     "speed_profile",
     "stack",
     "sweep",
+    "track_from_samples",
     "track_from_waypoints",
     "velocity_basis",
 ]

@@ -21,6 +21,7 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from functools import partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -29,7 +30,16 @@ import numpy as np
 from jaxbeam._checks import positive
 from jaxbeam._pytree import pytree_dataclass
 
-__all__ = ["Corner", "Straight", "Track", "corner_track", "make_track", "track_from_waypoints"]
+__all__ = [
+    "Corner",
+    "Straight",
+    "Track",
+    "TrackFit",
+    "corner_track",
+    "make_track",
+    "track_from_samples",
+    "track_from_waypoints",
+]
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
 _NODE_SPACING = 0.05
@@ -180,6 +190,13 @@ def make_track(segments: Sequence[Straight | Corner], start=(0.0, 0.0, 0.0)) -> 
     if start.shape != (3,) or not np.all(np.isfinite(start)):
         raise ValueError(f"start={start.tolist()} must be three finite numbers (x m, y m, heading rad)")
     lengths, ka, kb = (np.array(c, dtype=float) for c in zip(*_pieces(segments), strict=True))
+    return _assemble(lengths, ka, kb, start)
+
+
+def _assemble(lengths, ka, kb, start) -> Track:
+    """The track of pieces (lengths, curvature ends ka → kb) from ``start = (x, y, heading)``: piece headings in
+    closed form, position nodes every ≤ 5 cm by Gauss–Legendre quadrature."""
+    lengths, ka, kb, start = (np.asarray(v, dtype=float) for v in (lengths, ka, kb, start))
     s0 = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
     psi0 = start[2] + np.concatenate([[0.0], np.cumsum(lengths * (ka + kb) / 2)[:-1]])
     total = float(np.sum(lengths))
@@ -298,3 +315,131 @@ def track_from_waypoints(points, radius, *, transition=None) -> Track:
         if i < m and corners[i]:
             segments.append(Corner(float(radii[i]), float(turns[i]), float(ramps[i])))
     return make_track(segments, start=(p[0, 0], p[0, 1], heading[0]))
+
+
+class TrackFit(NamedTuple):
+    """How well :func:`track_from_samples` fits: ``distance`` (K,) of each sample from the fitted track, its
+    ``max_error`` and ``rms_error`` (m), and the fit's ``pieces`` (curvature knots − 1)."""
+
+    distance: np.ndarray
+    max_error: float
+    rms_error: float
+    pieces: int
+
+
+def _fit_track(params, pieces: int, start_xy):
+    """The track of fit parameters (ψ0, log L, κ_0 … κ_P) as arrays, positions on a fixed node grid in jnp."""
+    psi_start, length, kappa = params[0], jnp.exp(params[1]), params[2:]
+    piece = length / pieces
+    ka, kb = kappa[:-1], kappa[1:]
+    psi0 = psi_start + jnp.concatenate([jnp.zeros(1), jnp.cumsum(piece * (ka + kb) / 2)[:-1]])
+    s0 = jnp.arange(pieces) * piece
+    node_s = jnp.linspace(0.0, 1.0, 8 * pieces + 1) * length
+    partial_track = Track(s0, jnp.full(pieces, piece), ka, kb, psi0, node_s, jnp.zeros((node_s.size, 2)))
+    a, b = node_s[:-1], node_s[1:]
+    half = (b - a) / 2
+    nodes = a[:, None] + half[:, None] * (1.0 + jnp.asarray(_GL_X))
+    psi = partial_track._heading(nodes)
+    w = jnp.asarray(_GL_W) * half[:, None]
+    cells = jnp.stack([jnp.sum(w * jnp.cos(psi), -1), jnp.sum(w * jnp.sin(psi), -1)], -1)
+    node_xy = start_xy + jnp.concatenate([jnp.zeros((1, 2)), jnp.cumsum(cells, 0)])
+    return dataclasses.replace(partial_track, node_xy=node_xy)
+
+
+def _nearest_arc_length(track: Track, xy: np.ndarray, dense: int = 4000):
+    """Arc length of the nearest point of ``track`` to each of ``xy`` (K, 2), and the distance, refined by a
+    few Newton steps on |p(s) − x|² from the nearest of ``dense`` samples."""
+    s = np.linspace(0.0, float(track.length), dense)
+    pts = np.asarray(track.position(jnp.asarray(s)))
+    best = np.argmin(((xy[:, None, :] - pts[None]) ** 2).sum(-1), 1)
+    si = s[best]
+    for _ in range(3):  # Newton on d/ds |p − x|² = 2 t·(p − x) = 0, with dt/ds = κ n
+        p, psi, kappa = (np.asarray(v) for v in track.at(jnp.asarray(si)))
+        t = np.stack([np.cos(psi), np.sin(psi)], 1)
+        n = np.stack([-np.sin(psi), np.cos(psi)], 1)
+        g = ((p - xy) * t).sum(1)
+        h = 1.0 + kappa * ((p - xy) * n).sum(1)
+        si = np.clip(si - g / np.where(np.abs(h) > 1e-6, h, 1.0), 0.0, float(track.length))
+    return si, np.linalg.norm(np.asarray(track.position(jnp.asarray(si))) - xy, axis=1)
+
+
+def track_from_samples(xy, smoothing: float = 1e-6, *, spacing: float = 0.1, rounds: int = 4):
+    """A track whose curvature is C2 in arc length, fitted to a sampled path (e.g. a planner's path from CSV).
+
+    The curvature is held at knots every ~``spacing`` metres and blended between them by the quintic smoothstep
+    (zero slope and second derivative at each knot, so κ(s) is C2); the start point is the first sample, and the
+    start heading, the length and the knot curvatures minimise Σ|p(s_i) − x_i|² + smoothing·L·Σ(Δκ)² by
+    Levenberg–Marquardt (Jacobians by forward-mode AD), with each sample's arc length s_i re-projected onto the
+    fitted track ``rounds`` times.
+
+    Args:
+        xy: (K, 2) samples in path order, m (K ≥ 3). smoothing: weight of the curvature variation (≥ 0; larger is
+            smoother, less faithful; the default 1e-6 fits exact samples of the default course to 0.2 mm, for noisy
+            samples raise it towards 1e-3). spacing: knot spacing, m (default 0.1). rounds: re-projection rounds.
+
+    Returns:
+        ``(track, fit)``: the :class:`Track` and a :class:`TrackFit` with each sample's distance from it.
+    """
+    try:
+        pts = np.asarray(xy, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"xy={xy!r:.60} is not an array of numbers; give (K, 2) samples in metres") from err
+    if pts.ndim != 2 or pts.shape[1:] != (2,) or pts.shape[0] < 3 or not np.all(np.isfinite(pts)):
+        raise ValueError(f"xy has shape {pts.shape}; give (K, 2) finite samples in metres with K >= 3")
+    smoothing = float(smoothing)
+    if not math.isfinite(smoothing) or smoothing < 0:
+        raise ValueError(f"smoothing={smoothing!r} is invalid; give a weight >= 0")
+    spacing = positive("spacing", spacing, "the curvature knot spacing in metres")
+    if isinstance(rounds, bool) or int(rounds) != rounds or rounds < 1:
+        raise ValueError(f"rounds={rounds!r} is invalid; give a whole number >= 1")
+    step = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    pts = pts[np.concatenate([[True], step > 1e-12])]  # repeated samples carry no direction
+    chord = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    if pts.shape[0] < 3 or chord[-1] <= 0:
+        raise ValueError("xy has fewer than 3 distinct samples; give a path of at least 3 distinct points")
+    pieces = max(1, math.ceil(chord[-1] / spacing))
+    start = jnp.asarray(pts[0])
+    d0 = pts[1] - pts[0]
+    params = np.concatenate([[math.atan2(d0[1], d0[0]), math.log(chord[-1])], np.zeros(pieces + 1)])
+    weight = math.sqrt(smoothing)
+
+    def residuals(params, u):
+        track = _fit_track(params, pieces, start)
+        fit = (track._position(u * jnp.exp(params[1])) - pts).ravel()
+        smooth = weight * jnp.sqrt(jnp.exp(params[1])) * jnp.diff(params[2:])
+        return jnp.concatenate([fit, smooth])
+
+    value_and_jac = jax.jit(lambda p, u: (residuals(p, u), jax.jacfwd(residuals)(p, u)))
+    u = chord / chord[-1]
+    for _ in range(int(rounds)):
+        params = _levenberg_marquardt(value_and_jac, params, jnp.asarray(u))
+        track = _fit_track(jnp.asarray(params), pieces, start)
+        s, _ = _nearest_arc_length(track, pts)
+        s[0], s[-1] = 0.0, float(track.length)  # the ends stay at the ends
+        u = s / float(track.length)
+    kappa = params[2:]
+    lengths = np.full(pieces, math.exp(params[1]) / pieces)
+    track = _assemble(lengths, kappa[:-1], kappa[1:], (pts[0, 0], pts[0, 1], float(params[0])))
+    _, distance = _nearest_arc_length(track, np.asarray(xy, dtype=float))
+    return track, TrackFit(distance, float(distance.max()), float(np.sqrt(np.mean(distance**2))), pieces)
+
+
+def _levenberg_marquardt(value_and_jac, params, u, iterations: int = 60):
+    params, damping = np.asarray(params, float), 1e-3
+    r, jac = (np.asarray(v) for v in value_and_jac(jnp.asarray(params), u))
+    cost = r @ r
+    for _ in range(iterations):
+        jtj, g = jac.T @ jac, jac.T @ r
+        step = np.linalg.solve(jtj + damping * np.diag(np.diag(jtj) + 1e-12), -g)
+        trial = params + step
+        r_new, jac_new = (np.asarray(v) for v in value_and_jac(jnp.asarray(trial), u))
+        if np.all(np.isfinite(r_new)) and r_new @ r_new < cost:
+            params, r, jac, cost = trial, r_new, jac_new, r_new @ r_new
+            damping = max(damping / 3, 1e-9)
+            if np.linalg.norm(step) < 1e-12 * (1 + np.linalg.norm(params)):
+                break
+        else:
+            damping *= 4
+            if damping > 1e8:
+                break
+    return params

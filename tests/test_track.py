@@ -97,3 +97,22 @@ def test_collinear_waypoints_pass_straight():
     track = jb.track_from_waypoints([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]], radius=0.5)
     assert float(track.length) == pytest.approx(2 * math.sqrt(2))
     assert float(jnp.max(jnp.abs(track.curvature(jnp.linspace(0, track.length, 100))))) == 0.0
+
+
+def test_track_fitted_to_samples_reports_its_error_and_is_c2(short_course):
+    track, _ = short_course
+    s = np.linspace(0.0, float(track.length), 60)
+    xy = np.asarray(track.position(jnp.asarray(s)))
+    fitted, fit = jb.track_from_samples(xy)
+    assert fit.max_error < 1e-3 and float(fitted.length) == pytest.approx(float(track.length), abs=1e-3)
+    dense = np.asarray(fitted.position(jnp.linspace(0.0, fitted.length, 20001)))  # an independent distance:
+    brute = np.min([_point_to_segment(xy, a, b) for a, b in zip(dense[:-1], dense[1:], strict=True)], 0)  # polyline
+    np.testing.assert_allclose(fit.distance, brute, atol=1e-8)
+    assert fit.rms_error == pytest.approx(float(np.sqrt(np.mean(fit.distance**2))))
+    np.testing.assert_allclose(fitted.position(0.0), xy[0], atol=1e-12)  # starts at the first sample
+    joins = np.asarray(fitted.s0[1:])
+    np.testing.assert_allclose(jax.vmap(jax.grad(fitted.curvature))(jnp.asarray(joins)), 0.0, atol=1e-6)  # C2 knots
+    rng = np.random.default_rng(4)
+    noisy, noisy_fit = jb.track_from_samples(xy + rng.normal(0.0, 0.003, xy.shape), smoothing=1e-3)
+    truth = np.asarray(noisy.position(jnp.asarray(s * float(noisy.length) / float(track.length))))
+    assert 0.001 < noisy_fit.rms_error < 0.005 and np.max(np.linalg.norm(truth - xy, axis=1)) < 0.01
