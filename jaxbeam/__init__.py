@@ -37,6 +37,7 @@ from jaxbeam.track import (
     TrackFit,
     corner_track,
     make_track,
+    track_from_file,
     track_from_samples,
     track_from_waypoints,
 )
@@ -111,6 +112,7 @@ __all__ = [
     "speed_profile",
     "stack",
     "sweep",
+    "track_from_file",
     "track_from_samples",
     "track_from_waypoints",
     "velocity_basis",

@@ -16,6 +16,7 @@ JSON (``float()`` reads both back). Every output file is written to a temporary 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import re
 import sys
@@ -134,7 +135,19 @@ def _scenario(args):
         value = getattr(args, flag[2:].replace("-", "_"), None)
         if value is not None:
             overrides[key] = (flag, value)
-    return load_config(args.config, overrides)
+    sc = load_config(args.config, overrides)
+    if getattr(args, "path", None):  # the path file replaces the config's track
+        import jaxbeam as jb
+
+        track, fit = jb.track_from_file(args.path)
+        if fit is not None and not getattr(args, "quiet", False):
+            print(
+                f"jaxbeam {args.command}: path {args.path}: fitted to {fit.distance.size} samples, max error "
+                f"{1000 * fit.max_error:.3g} mm (rms {1000 * fit.rms_error:.3g} mm)",
+                file=sys.stderr,
+            )
+        sc = dataclasses.replace(sc, track=track)
+    return sc
 
 
 def _limits(sc, command: str, required: bool):
@@ -455,6 +468,11 @@ def _parser() -> argparse.ArgumentParser:
         "--config", help="scenario TOML file (`jaxbeam config --example` prints a complete one); default: the paper's"
     )
     common.add_argument("--out", default="out", help="output directory (default: out)")
+    common.add_argument(
+        "--path",
+        help="path of M from a file instead of the config's track: CSV x,y samples (fitted), or JSON samples, a "
+        'GeoJSON LineString or {"waypoints": [[x, y], ...], "radius": R} (filleted)',
+    )
     common.add_argument("--dt", type=float, help="time step in s (overrides the config)")
     common.add_argument("--peak-speed", type=float, help="peak speed of M in m/s (overrides the config)")
     common.add_argument("--format", choices=("png", "svg", "pdf"), default="png", help="figure format (default: png)")

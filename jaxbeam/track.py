@@ -18,9 +18,11 @@ Default corner course (our choice; the paper's figures give no dimensions): star
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from collections.abc import Sequence
 from functools import partial
+from pathlib import Path
 from typing import NamedTuple
 
 import jax
@@ -37,6 +39,7 @@ __all__ = [
     "TrackFit",
     "corner_track",
     "make_track",
+    "track_from_file",
     "track_from_samples",
     "track_from_waypoints",
 ]
@@ -443,3 +446,44 @@ def _levenberg_marquardt(value_and_jac, params, u, iterations: int = 60):
             if damping > 1e8:
                 break
     return params
+
+
+def track_from_file(path, *, smoothing: float = 1e-6) -> tuple[Track, TrackFit | None]:
+    """A track from a path file: sampled points are fitted (:func:`track_from_samples`), waypoints filleted
+    (:func:`track_from_waypoints`).
+
+    Formats: CSV with the header ``x,y`` (one sample per row, metres); JSON, either a list of ``[x, y]`` samples,
+    a GeoJSON LineString (or a Feature holding one), or ``{"waypoints": [[x, y], …], "radius": R}`` (optionally
+    ``"transition"``).
+
+    Returns:
+        ``(track, fit)``: ``fit`` is the :class:`TrackFit` of sampled points, ``None`` for waypoints.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"path file {str(path)!r} does not exist; give a CSV (x,y) or JSON path file")
+    text = path.read_text(encoding="utf-8")
+    if path.suffix.lower() == ".csv":
+        rows = [line.split(",") for line in text.splitlines() if line.strip()]
+        if not rows or [c.strip().lower() for c in rows[0]] != ["x", "y"]:
+            raise ValueError(f"{path}: the first line must be the header 'x,y' (one sample per row, metres)")
+        try:
+            xy = np.array([[float(v) for v in row] for row in rows[1:]])
+        except ValueError as err:
+            raise ValueError(f"{path}: every row after the header must be two numbers x,y ({err})") from err
+        return track_from_samples(xy, smoothing)
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: not valid JSON ({err.msg} at line {err.lineno})") from err
+    if isinstance(data, dict) and data.get("type") == "Feature":
+        data = data.get("geometry") or {}
+    if isinstance(data, dict) and data.get("type") == "LineString":
+        data = data.get("coordinates")
+    if isinstance(data, dict) and "waypoints" in data:
+        if "radius" not in data:
+            raise ValueError(f'{path}: waypoints need a corner radius: add "radius": R (metres)')
+        return track_from_waypoints(data["waypoints"], data["radius"], transition=data.get("transition")), None
+    if isinstance(data, list):
+        return track_from_samples(data, smoothing)
+    raise ValueError(f'{path}: expected a list of [x, y] samples, a GeoJSON LineString or {{"waypoints": …}}')

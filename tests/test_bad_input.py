@@ -286,6 +286,7 @@ def _rows():
         ("samples NaN", lambda: jb.track_from_samples([[0, 0], [1, NAN], [2, 0]]), ValueError, "finite samples"),
         ("samples too few", lambda: jb.track_from_samples([[0, 0], [0, 0], [1, 0]]), ValueError, "3 distinct"),
         ("samples smoothing", lambda: jb.track_from_samples(LEG, smoothing=-1.0), ValueError, "smoothing=-1.0"),
+        ("path file missing", lambda: jb.track_from_file("no/such/path.csv"), ValueError, "does not exist"),
         ("corridor empty", lambda: jb.Corridor([]), ValueError, "non-empty list of polylines"),
         ("corridor wall 3 columns", lambda: jb.Corridor([np.zeros((3, 3))]), ValueError, r"walls\[0\] has shape"),
         ("corridor wall one point", lambda: jb.Corridor([np.zeros((1, 2))]), ValueError, "K >= 2"),

@@ -11,6 +11,7 @@ import sys
 import tomllib
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -244,6 +245,7 @@ def test_export_commands_writes_csv_and_reports_the_hold_drift(tmp_path, config)
         (["sweep", "--hitch-offset=-0.1:0.2:3"], "", "--hitch-offset -0.1:0.2:3 is invalid: give a positive length"),
         (["optimize", "--max-rate", "0"], "", "--max-rate 0.0 is invalid: give a positive wheel-rate limit in rad/s"),
         (["simulate"], "this is not toml", "invalid TOML"),
+        (["simulate", "--path", "missing.csv"], "", "path file 'missing.csv' does not exist"),
     ],
 )
 def test_user_mistakes_give_one_line_and_exit_2(tmp_path, argv, toml, message):
@@ -303,3 +305,23 @@ def test_reversing_robot_warns_and_summary_says_so(tmp_path):
     summary = _strict_json((tmp_path / "o" / "summary.json").read_text())
     assert summary["reversing"] is True and summary["jackknife"] is True
     assert isinstance(summary["first_reverse_time"], float) and summary["first_reverse_time"] >= 0
+
+
+def test_path_file_replaces_the_track_fitted_or_filleted(tmp_path, config):
+    """--path: CSV samples are fitted (the fit error is reported), JSON waypoints filleted; the summary's track
+    length is the file's track, the same as the library builds."""
+    track = jb.track_from_waypoints([[0.0, 0.0], [0.8, 0.0], [1.2, 0.5]], radius=0.4)
+    xy = np.asarray(track.position(jnp.linspace(0.0, track.length, 40)))
+    samples = tmp_path / "planner.csv"
+    samples.write_text("x,y\n" + "".join(f"{x:.17g},{y:.17g}\n" for x, y in xy))
+    waypoints = tmp_path / "plan.json"
+    waypoints.write_text(json.dumps({"waypoints": [[0.0, 0.0], [0.8, 0.0], [1.2, 0.5]], "radius": 0.4}))
+    for path, expected in ((samples, jb.track_from_file(samples)[0]), (waypoints, track)):
+        out = tmp_path / path.stem
+        argv = ["simulate", "--config", str(config), "--path", str(path), "--no-animation", "--dpi", "50"]
+        code, _, err = _run([*argv, "--out", str(out)])
+        assert code == 0, err
+        summary = _strict_json((out / "summary.json").read_text())
+        assert summary["track_length_m"] == pytest.approx(float(expected.length), rel=1e-12)
+        assert ("fitted to 40 samples, max error" in err) == (path is samples)
+    assert float(jb.track_from_file(samples)[0].length) == pytest.approx(float(track.length), abs=1e-3)

@@ -116,3 +116,19 @@ def test_track_fitted_to_samples_reports_its_error_and_is_c2(short_course):
     noisy, noisy_fit = jb.track_from_samples(xy + rng.normal(0.0, 0.003, xy.shape), smoothing=1e-3)
     truth = np.asarray(noisy.position(jnp.asarray(s * float(noisy.length) / float(track.length))))
     assert 0.001 < noisy_fit.rms_error < 0.005 and np.max(np.linalg.norm(truth - xy, axis=1)) < 0.01
+
+
+def test_path_files_name_what_is_wrong(tmp_path):
+    header = tmp_path / "p.csv"
+    header.write_text("a,b\n0,0\n")
+    radius = tmp_path / "w.json"
+    radius.write_text('{"waypoints": [[0, 0], [1, 0], [1, 1]]}')
+    text = tmp_path / "t.json"
+    text.write_text("{not json")
+    geo = tmp_path / "g.json"
+    geo.write_text('{"type": "LineString", "coordinates": [[0, 0], [0.5, 0.1], [1, 0.3], [1.5, 0.6]]}')
+    for path, message in ((header, "header 'x,y'"), (radius, "need a corner radius"), (text, "not valid JSON")):
+        with pytest.raises(ValueError, match=message):
+            jb.track_from_file(path)
+    track, fit = jb.track_from_file(geo)
+    assert fit.distance.shape == (4,) and fit.max_error < 1e-3
