@@ -27,16 +27,18 @@ import matplotlib.style
 import numpy as np
 from matplotlib import animation
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 from PIL import Image
 
-from jaxbeam import dh
+from jaxbeam import dh, geometry
 from jaxbeam._io import atomic_path
 
 __all__ = [
     "animate",
     "beam_rate",
+    "envelope",
     "heatmap",
     "junction_angles",
     "optimisation_figures",
@@ -242,6 +244,46 @@ def trajectory(formation, traj, *, track=None, snapshots: int = 5, ax=None, styl
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize="small")
         _decorate(ax, "$x$ [m]", "$y$ [m]", "Trajectory of M and the robots" if title is None else title)
+    return fig, ax
+
+
+def envelope(formation, traj, corridor, *, footprint=None, every: int = 1, ax=None, style=None, title=None):
+    """The swept envelope over the walls: every body (robots and beam, to scale) at every ``every``-th sample,
+    the path of M, the walls, and the body and wall where the clearance is least.
+
+    Args:
+        formation: one :class:`~jaxbeam.Formation`. traj: a :class:`~jaxbeam.Trajectory` (pose, beta_f, t).
+        corridor: the :class:`~jaxbeam.Corridor`. footprint: the bodies (default :class:`~jaxbeam.Footprint`).
+        every: draw every ``every``-th sample (default 1: all). ax, style: as for :func:`trajectory`.
+        title: default "Swept envelope: min clearance … mm at t = … s"; "" for none.
+
+    Returns:
+        ``(fig, ax)``. Walls carry gid "wall", the envelope (a PolyCollection of the bodies) gid "envelope", the
+        closest body gid "closest".
+    """
+    every = _check_count("every", every, 1)
+    c = geometry.clearance(formation, traj, corridor, footprint)
+    polys = np.asarray(geometry.footprint_polygons(formation, traj.pose, traj.beta_f, footprint))
+    k, body = int(c.index), int(c.body)
+    with _style(style):
+        fig, ax = _axes(ax, _PLAN_SIZE)
+        swept = PolyCollection(
+            polys[::every].reshape(-1, 4, 2), facecolors="0.8", edgecolors="none", zorder=1, gid="envelope"
+        )
+        ax.add_collection(swept)
+        for j, wall in enumerate(corridor.walls):
+            ax.plot(wall[:, 0], wall[:, 1], color="k", lw=1.6, zorder=3, gid="wall", label="walls" if j == 0 else None)
+        pose = np.asarray(traj.pose)
+        ax.plot(pose[:, 0], pose[:, 1], color="C0", lw=1.0, zorder=2, label="$M$")
+        closest = Polygon(polys[k, body], closed=True, fill=False, edgecolor="C3", lw=1.4, zorder=4, gid="closest")
+        ax.add_patch(closest)
+        closest.set_label("closest body")
+        ax.autoscale_view()
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize="small")
+        default = f"Swept envelope: min clearance {1000 * float(c.min):.0f} mm at $t$ = {float(c.time):.2f} s"
+        _decorate(ax, "$x$ [m]", "$y$ [m]", default if title is None else title)
     return fig, ax
 
 

@@ -44,6 +44,22 @@ def test_floor_plan_to_commands_example_runs(tmp_path, monkeypatch):
     assert 0.5 * lim.max_speed * 0.1 * 0.8 < cmd.zoh_drift < 0.5 * lim.max_speed * 0.1 * 1.2
 
 
+def test_space_example_runs(tmp_path, monkeypatch):
+    """The README's corridor block, as written: the clearance it prints is the sweep's for that formation, and
+    the envelope figure is written."""
+    code = re.search(r"## Space: bodies, corridors, clearance\n\n.*?```python\n(.*?)```", README, re.S).group(1)
+    monkeypatch.chdir(tmp_path)
+    namespace = {}
+    exec(compile(code, "README.md", "exec"), namespace)  # noqa: S102 - the documented example
+    c, gaps = namespace["c"], np.asarray(namespace["gaps"])
+    assert 0 < float(c.min) < 0.45 and gaps.shape == (6,)
+    one = jb.sweep(
+        jb.stack([namespace["f"]]), namespace["track"], namespace["profile"], dt=0.05, corridor=namespace["hall"]
+    ).min_clearance
+    assert float(one[0]) == pytest.approx(float(c.min), abs=1e-9)
+    assert (tmp_path / "envelope.png").stat().st_size > 0
+
+
 def test_every_picture_in_the_readme_exists():
     pictures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", README)
     assert pictures

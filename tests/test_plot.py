@@ -107,6 +107,21 @@ def _outside_mathtext(text):
     return re.sub(r"\$[^$]*\$", "", text)
 
 
+def test_envelope_draws_the_walls_every_body_and_the_closest_one(run):
+    cor = jb.corridor(run.track, 0.75)
+    fig, ax = plot.envelope(run.f, run.traj, cor, every=2)
+    walls = _by_gid(ax.lines, "wall")
+    assert len(walls) == 2
+    np.testing.assert_allclose(np.column_stack(walls[0].get_data()), cor.walls[0])
+    (swept,) = [c for c in ax.collections if c.get_gid() == "envelope"]
+    polys = np.asarray(jb.footprint_polygons(run.f, run.traj.pose, run.traj.beta_f))
+    assert len(swept.get_paths()) == polys[::2].shape[0] * 3  # two robots and the beam per drawn sample
+    c = jb.clearance(run.f, run.traj, cor)
+    (closest,) = _by_gid(ax.patches, "closest")
+    np.testing.assert_allclose(closest.get_xy()[:4], polys[int(c.index), int(c.body)], atol=1e-12)
+    assert f"{1000 * float(c.min):.0f} mm" in ax.get_title()
+
+
 def test_trajectory_draws_every_path_and_snapshots_to_scale(run):
     f, traj = run.f, run.traj
     pose, beta = np.asarray(traj.pose), np.asarray(traj.beta_f)
