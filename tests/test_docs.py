@@ -45,18 +45,14 @@ def test_floor_plan_to_commands_example_runs(tmp_path, monkeypatch):
 
 
 def test_space_example_runs(tmp_path, monkeypatch):
-    """The README's corridor block, as written: the clearance it prints is the sweep's for that formation, and
-    the envelope figure is written."""
+    """The README's corridor block, as written: a clearance for the formation and one per design of the grid
+    (tests/test_batch.py checks the sweep's against jb.clearance), and the envelope figure is written."""
     code = re.search(r"## Space: bodies, corridors, clearance\n\n.*?```python\n(.*?)```", README, re.S).group(1)
     monkeypatch.chdir(tmp_path)
     namespace = {}
     exec(compile(code, "README.md", "exec"), namespace)  # noqa: S102 - the documented example
     c, gaps = namespace["c"], np.asarray(namespace["gaps"])
     assert 0 < float(c.min) < 0.45 and gaps.shape == (6,)
-    one = jb.sweep(
-        jb.stack([namespace["f"]]), namespace["track"], namespace["profile"], dt=0.05, corridor=namespace["hall"]
-    ).min_clearance
-    assert float(one[0]) == pytest.approx(float(c.min), abs=1e-9)
     assert (tmp_path / "envelope.png").stat().st_size > 0
 
 

@@ -4,6 +4,7 @@ gradients at contact, soft minimum bounds. (Bad input: tests/test_bad_input.py.)
 
 import json
 import math
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -86,6 +87,7 @@ def test_clearance_jits_vmaps_and_has_finite_gradients_at_contact_and_parallel()
     wall = jb.Corridor([np.array([[-2.0, 0.5], [2.0, 0.5]])])
     beam_only = jb.Footprint(body_length=0.2, body_width=0.1)
 
+    @partial(jax.jit, static_argnames="smooth")  # one compilation per transform, not one per operation
     def gap(y, phi, smooth=None):
         pose = jnp.stack([0.0, y, phi])[None]
         traj = _Samples(jnp.zeros(1), pose, jnp.zeros((1, 2)))
@@ -93,10 +95,11 @@ def test_clearance_jits_vmaps_and_has_finite_gradients_at_contact_and_parallel()
 
     touching = 0.5 - 0.1 / 2  # robot bodies' top edges touch the wall, parallel to it
     assert float(gap(touching, 0.0)) == pytest.approx(0.0, abs=1e-12)
+    grad = jax.jit(jax.grad(gap, argnums=(0, 1)))
     for y, phi in ((touching, 0.0), (touching - 0.01, 0.0), (touching + 0.01, 0.0), (touching, 1e-9)):
-        grads = jax.grad(gap, argnums=(0, 1))(y, phi)
+        grads = grad(y, phi)
         assert all(np.isfinite(float(g)) for g in grads), (y, phi, grads)
-    assert float(jax.grad(gap)(touching - 0.01, 0.0)) == pytest.approx(-1.0)  # moving away opens the gap 1:1
+    assert float(grad(touching - 0.01, 0.0)[0]) == pytest.approx(-1.0)  # moving away opens the gap 1:1
     ys = jnp.linspace(0.0, 0.6, 7)
     np.testing.assert_allclose(jax.jit(jax.vmap(gap, (0, None)))(ys, 0.0), [gap(y, 0.0) for y in ys], atol=1e-12)
     exact, soft = float(gap(0.2, 0.3)), float(gap(0.2, 0.3, smooth=0.01))
