@@ -49,8 +49,8 @@ __all__ = [
     "wheel_rates",
 ]
 
-BODY_LENGTH, BODY_WIDTH = 0.33, 0.279  # AmigoBot footprint, m
-BEAM_WIDTH = 0.04  # m, drawing only
+_FOOTPRINT = geometry.Footprint()  # the bodies drawn: the same AmigoBot defaults as the clearance model
+BODY_LENGTH, BODY_WIDTH, BEAM_WIDTH = _FOOTPRINT.body_length, _FOOTPRINT.body_width, _FOOTPRINT.beam_width  # m
 WHEEL_WIDTH = 0.025  # m, drawing only (the model's wheels are discs)
 FORMATS = ("png", "svg", "pdf")
 _LINE_SIZE, _PLAN_SIZE, _HEAT_SIZE = (6.4, 3.4), (6.4, 5.2), (6.4, 4.8)  # inches
