@@ -349,6 +349,20 @@ def _fit_track(params, pieces: int, start_xy):
     return dataclasses.replace(partial_track, node_xy=node_xy)
 
 
+@partial(jax.jit, static_argnames="pieces")
+def _fit_residuals(params, u, samples, start, weight, pieces: int):
+    """Residuals of the fit (sample misfit, weighted curvature steps) and their Jacobian by forward-mode AD: one
+    compilation per (samples, pieces) shape, whatever the values."""
+
+    def residuals(params):
+        track = _fit_track(params, pieces, start)
+        fit = (track._position(u * jnp.exp(params[1])) - samples).ravel()
+        smooth = weight * jnp.sqrt(jnp.exp(params[1])) * jnp.diff(params[2:])
+        return jnp.concatenate([fit, smooth])
+
+    return residuals(params), jax.jacfwd(residuals)(params)
+
+
 def _nearest_arc_length(track: Track, xy: np.ndarray, dense: int = 4000):
     """Arc length of the nearest point of ``track`` to each of ``xy`` (K, 2), and the distance, refined by a
     few Newton steps on |p(s) − x|² from the nearest of ``dense`` samples."""
@@ -404,15 +418,11 @@ def track_from_samples(xy, smoothing: float = 1e-6, *, spacing: float = 0.1, rou
     start = jnp.asarray(pts[0])
     d0 = pts[1] - pts[0]
     params = np.concatenate([[math.atan2(d0[1], d0[0]), math.log(chord[-1])], np.zeros(pieces + 1)])
-    weight = math.sqrt(smoothing)
+    weight, samples = jnp.asarray(math.sqrt(smoothing)), jnp.asarray(pts)
 
-    def residuals(params, u):
-        track = _fit_track(params, pieces, start)
-        fit = (track._position(u * jnp.exp(params[1])) - pts).ravel()
-        smooth = weight * jnp.sqrt(jnp.exp(params[1])) * jnp.diff(params[2:])
-        return jnp.concatenate([fit, smooth])
+    def value_and_jac(params, u):
+        return _fit_residuals(params, u, samples, start, weight, pieces)
 
-    value_and_jac = jax.jit(lambda p, u: (residuals(p, u), jax.jacfwd(residuals)(p, u)))
     u = chord / chord[-1]
     for _ in range(int(rounds)):
         params = _levenberg_marquardt(value_and_jac, params, jnp.asarray(u))
