@@ -366,7 +366,9 @@ def _polygon_segment(poly, seg):
     axes = jnp.concatenate([edges_b - edges_a, (seg[1] - seg[0])[None]], 0)  # the polygon's edges, the segment
     axes = jnp.stack([-axes[:, 1], axes[:, 0]], -1) / safe_norm(axes)[:, None]  # their unit normals (5, 2)
     on_poly, on_seg = poly @ axes.T, seg @ axes.T  # projections (4, 5), (2, 5)
-    overlap = jnp.minimum(on_poly.max(0), on_seg.max(0)) - jnp.maximum(on_poly.min(0), on_seg.min(0))
+    # the shorter push along each axis that separates the two projections (the overlap's length, except where one
+    # projection contains the other, as the segment's own normal always sees a straddled wall)
+    overlap = jnp.minimum(on_poly.max(0) - on_seg.min(0), on_seg.max(0) - on_poly.min(0))
     separated = jnp.any(overlap < 0)
     return jnp.where(separated, apart, -jnp.min(overlap))
 

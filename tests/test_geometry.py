@@ -70,17 +70,18 @@ def test_clearance_equals_shapely_where_apart_and_the_penetration_depth_where_no
 
 
 def _depth(poly, cor):
-    """Penetration depth of a polygon into the walls by brute force: the least overlap of projections over 7200
-    directions, the smallest over the segments the polygon overlaps (an upper bound within ~1e-4 m here)."""
+    """Penetration depth of a polygon into the walls by brute force: per wall segment it overlaps, the shortest
+    translation that separates their projections, least over 7200 directions (within ~1e-4 m here); the deepest
+    over those segments (the walls' clearance is the least over segments of the signed distance)."""
     angles = np.linspace(0, np.pi, 7200, endpoint=False)
     axes = np.stack([np.cos(angles), np.sin(angles)], 1)
-    best = np.inf
+    deepest = 0.0
     for seg in np.asarray(cor.segments):
         p, s = poly @ axes.T, seg @ axes.T
-        overlap = np.minimum(p.max(0), s.max(0)) - np.maximum(p.min(0), s.min(0))
-        if overlap.min() > 0:
-            best = min(best, overlap.min())
-    return best
+        push = np.minimum(p.max(0) - s.min(0), s.max(0) - p.min(0))  # the shorter translation apart, per direction
+        if push.min() > 0:
+            deepest = max(deepest, push.min())
+    return deepest
 
 
 def test_clearance_jits_vmaps_and_has_finite_gradients_at_contact_and_parallel():
