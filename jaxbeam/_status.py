@@ -19,6 +19,7 @@ class Status(enum.StrEnum):
     MAX_ITERATIONS = "max_iterations"
     LIMITS_VIOLATED = "limits_violated"
     FAILED = "failed"
+    INFEASIBLE = "infeasible"
 
     @property
     def ok(self) -> bool:
@@ -41,6 +42,10 @@ _ADVICE = {
     Status.LIMITS_VIOLATED: (
         "the solver's answer broke a limit between its check points and was slowed to hold them; refine the check "
         "grid (more spans or refinement rounds) for a faster answer"
+    ),
+    Status.INFEASIBLE: (
+        "no motion was found that keeps the required clearance (or junction-angle bound) at every step; the result "
+        "is the best reached: widen the corridor, lower the margin, or give a guide that leaves more room"
     ),
     Status.FAILED: "the solver failed (non-finite values or an infeasible problem); check the limits and the geometry",
 }

@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbeam import _casadi_backend, _optax_backend, _spline, tracking
+from jaxbeam import _casadi_backend, _optax_backend, _spline, manoeuvre, tracking
 from jaxbeam._checks import positive
 from jaxbeam._phase_plane import initial_guess
 from jaxbeam._status import Status
@@ -46,15 +46,20 @@ from jaxbeam._time_scaling import (
     weighted_rows,
 )
 from jaxbeam.formation import Formation
+from jaxbeam.geometry import Corridor, Footprint, hallway
+from jaxbeam.manoeuvre import CorridorResult, NarrowestResult
+from jaxbeam.motion import PathMotion
 from jaxbeam.limits import TOLERANCE, WheelLimits
 from jaxbeam.path import PathTable, path_table
 from jaxbeam.profile import Profile
-from jaxbeam.track import Track
+from jaxbeam.track import Track, track_from_waypoints
 from jaxbeam.tracking import TrackingResult
 
 __all__ = [
     "BACKENDS",
     "STAGES",
+    "CorridorResult",
+    "NarrowestResult",
     "OptimizeResult",
     "Status",
     "TimeOptimalProblem",
@@ -63,7 +68,9 @@ __all__ = [
     "design",
     "duration_gradient",
     "fixed_time",
+    "narrowest_corridor",
     "stretch",
+    "through_corridor",
     "time_optimal",
 ]
 
@@ -528,3 +535,176 @@ def design(
     if len(history) < total:
         report(total, total)  # stopped early at a bound: the loop is done
     return best[0], history
+
+
+def _guide_motions(formation, guide: Track, limits: WheelLimits) -> list[PathMotion]:
+    """Per formation, the time-optimal motion along ``guide`` (optax, 60 spans; batched for a batch)."""
+    best = time_optimal(formation, guide, limits, "optax", spans=60)
+    if np.ndim(formation.beam_length) == 0:
+        return [PathMotion(guide, best.profile)]
+    return [PathMotion(guide, jax.tree.map(lambda a, i=i: a[i], best.profile)) for i in range(len(best.status))]
+
+
+def _default_guide(start, goal) -> Track:
+    """From ``start`` along its heading to where that line meets the line into ``goal`` along its heading, then
+    to ``goal``, the vertex filleted (radius 40% of the shorter leg, at most 0.5 m); a straight line when the
+    headings do not meet ahead."""
+    p0, p1 = np.asarray(start[:2], float), np.asarray(goal[:2], float)
+    d0 = np.array([np.cos(start[2]), np.sin(start[2])])
+    d1 = np.array([np.cos(goal[2]), np.sin(goal[2])])
+    cross = d0[0] * d1[1] - d0[1] * d1[0]
+    if abs(cross) > 1e-6:
+        a, b = np.linalg.solve(np.stack([d0, -d1], 1), p1 - p0)  # p0 + a d0 = p1 + b d1
+        if a > 0 and b < 0:
+            corner = p0 + a * d0
+            radius = min(0.5, 0.4 * min(a, -b))
+            return track_from_waypoints([p0, corner, p1], radius)
+    return track_from_waypoints([p0, p1], 1.0)
+
+
+def through_corridor(
+    formation: Formation,
+    corridor: Corridor,
+    start,
+    goal,
+    limits: WheelLimits,
+    *,
+    footprint: Footprint | None = None,
+    margin: float = 0.02,
+    guide: Track | None = None,
+    backend: str = "casadi",
+    beta_bound: float = np.deg2rad(80.0),
+    spans: int = 16,
+    n_steps: int = 120,
+    options: dict | None = None,
+) -> CorridorResult:
+    """The fastest collision-free manoeuvre: a free C2 beam motion (x_M, y_M, φ)(t), rest to rest from ``start``
+    to ``goal``, in minimum time under the wheel limits, |β_f| ≤ ``beta_bound`` and clearance ≥ ``margin`` at
+    every rollout step, starting from the time-optimal motion along ``guide`` (see :mod:`jaxbeam.manoeuvre`).
+
+    Args:
+        formation: one formation, or a batch (leading axis B) with ``backend="optax"``.
+        corridor: the walls (:func:`jaxbeam.hallway`, :func:`jaxbeam.corridor`, ``Corridor.from_file``).
+        start, goal: poses (x_M, y_M, φ), m and rad; at rest, the robots along the beam at the start.
+        limits: :class:`~jaxbeam.limits.WheelLimits` (``max_accel`` required; ``max_jerk``, ``max_speed`` too).
+        footprint: the bodies (default AmigoBot). margin: required clearance, m (default 0.02).
+        guide: a track from start to goal that the first guess follows with the beam tangent to it (default: along
+            start's heading to where it meets goal's, filleted). backend: ``"casadi"`` (IPOPT, every row hard) or
+            ``"optax"`` (augmented Lagrangian, batched over formations). beta_bound: rad (default 80°).
+        spans, n_steps, options: see :func:`jaxbeam.manoeuvre.through_corridor`.
+
+    Returns:
+        A :class:`~jaxbeam.manoeuvre.CorridorResult`: ``duration``, ``status``, ``message``, ``motion`` (accepted by
+        :func:`jaxbeam.rollout`), ``trajectory``, ``min_clearance`` and where it binds.
+
+    Example:
+        >>> import jaxbeam as jb, numpy as np  # doctest: +SKIP
+        >>> res = jb.optimize.through_corridor(jb.Formation(), jb.hallway(0.6), (-1.7, 0, 0), (0, 1.7, np.pi / 2),
+        ...                                    jb.WheelLimits(10.0, 20.0))
+        >>> res.status, round(res.duration, 2), res.min_clearance >= 0.019
+    """
+    start, goal = manoeuvre._pose("start", start), manoeuvre._pose("goal", goal)
+    if guide is None:
+        guide = _default_guide(start, goal)
+    elif not isinstance(guide, Track):
+        raise ValueError(f"guide={guide!r:.60} must be a jaxbeam Track from start to goal (or None)")
+    for name, pose, end in (("start", start, 0.0), ("goal", goal, float(guide.length))):
+        at = np.asarray(guide.position(jnp.asarray(end)), float)
+        if np.linalg.norm(at - pose[:2]) > 0.05:
+            raise ValueError(
+                f"guide {'starts' if end == 0 else 'ends'} at {at.round(3).tolist()}, {np.linalg.norm(at - pose[:2]):.3f} m "
+                f"from {name}={pose.tolist()}: give a guide track from start to goal (within 0.05 m)"
+            )
+    manoeuvre.validate(formation, corridor, start, goal, limits, footprint, margin, beta_bound, backend, dict(options or {}))
+    return manoeuvre.through_corridor(
+        formation,
+        corridor,
+        start,
+        goal,
+        limits,
+        guide_motions=_guide_motions(formation, guide, limits),
+        footprint=footprint,
+        margin=margin,
+        beta_bound=beta_bound,
+        backend=backend,
+        spans=spans,
+        n_steps=n_steps,
+        options=options,
+    )
+
+
+def narrowest_corridor(
+    formation: Formation,
+    footprint: Footprint | None = None,
+    angle: float = np.pi / 2,
+    *,
+    limits: WheelLimits | None = None,
+    margin: float = 0.02,
+    low: float | None = None,
+    high: float = 0.8,
+    tol: float = 0.005,
+    leg: float = 2.5,
+    radius: float = 0.5,
+    backend: str = "casadi",
+    spans: int = 16,
+    n_steps: int = 120,
+    options: dict | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> NarrowestResult:
+    """The narrowest L-shaped hallway (equal legs, sharp corners, :func:`jaxbeam.hallway`) that the formation
+    passes: bisection over the width on :func:`through_corridor`, from the straight middle of one leg to the
+    other's (the whole formation inside each leg, 0.1 m from its end), guided by the centreline filleted by
+    ``radius``.
+
+    Args:
+        formation: one formation. footprint: the bodies (default AmigoBot). angle: the turn, rad, in (0, π).
+        limits: wheel limits (default ``WheelLimits(10, 20)``: AmigoBot 0.5 m/s over r = 0.05 m, 20 rad/s²).
+        margin: required clearance, m. low, high: the bracket, m (``low`` default the rigid parts' lower bound,
+            taken as not passable; ``high`` is solved first and must be passable). tol: bracket width to stop, m.
+        leg: each leg's length beyond the corner, m. radius: the guide's corner radius, m. backend, spans,
+        n_steps, options: of each :func:`through_corridor` solve. progress: ``progress(done, total)`` per solve.
+
+    Returns:
+        A :class:`~jaxbeam.manoeuvre.NarrowestResult` (the width, the manoeuvre there, the history and the rigid
+        parts' lower bounds).
+    """
+    limits = WheelLimits(10.0, 20.0) if limits is None else limits
+    footprint = Footprint() if footprint is None else footprint
+    if not isinstance(footprint, Footprint):
+        raise ValueError(f"footprint={footprint!r:.60} must be a jaxbeam Footprint or None")
+    if not isinstance(formation, Formation) or np.ndim(formation.beam_length) != 0:
+        raise ValueError("formation must be one jaxbeam Formation (narrowest_corridor solves one at a time)")
+    angle = positive("angle", angle, "the turn in rad, between 0 and pi")
+    if angle >= np.pi:
+        raise ValueError(f"angle={angle!r} is invalid; give a left turn between 0 and pi rad")
+    tol = positive("tol", tol, "the bracket width in metres at which the bisection stops")
+    high = positive("high", high, "the widest hallway in metres to try (it must be passable)")
+    leg = positive("leg", leg, "each leg's length in metres")
+    radius = positive("radius", radius, "the guide's corner radius in metres")
+    report = _check_progress(progress)
+    bounds = manoeuvre.rigid_bounds(formation, footprint, angle)
+    known = [b for b in bounds.values() if not np.isnan(b)]
+    low = (max(known) if known else 0.5 * high) if low is None else positive("low", low, "the narrowest width to try")
+    if not low < high:
+        raise ValueError(f"low={low:g} m must be below high={high:g} m (the bracket of the bisection)")
+    start, goal, guide = manoeuvre.hallway_manoeuvre(formation, footprint, angle, leg, radius)
+    guide_motions = _guide_motions(formation, guide, limits)
+
+    def solve(width, initial):
+        return manoeuvre.through_corridor(
+            formation,
+            hallway(width, leg=leg, angle=angle),
+            start,
+            goal,
+            limits,
+            guide_motions=guide_motions,
+            initial_motions=initial,
+            footprint=footprint,
+            margin=margin,
+            backend=backend,
+            spans=spans,
+            n_steps=n_steps,
+            options=options,
+        )
+
+    return manoeuvre.narrowest_corridor(formation, solve, bounds=bounds, low=low, high=high, tol=tol, progress=report)

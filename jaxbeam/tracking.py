@@ -18,13 +18,12 @@ from __future__ import annotations
 
 import dataclasses
 
-import casadi as ca
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxbeam import _spline
+from jaxbeam import _casadi_jax, _spline
 from jaxbeam._checks import describe, positive
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam._status import Status
@@ -150,85 +149,21 @@ def _solve_optax(problem, free0, outer, inner, lr):
     return free
 
 
-class _JaxCallback(ca.Callback):
-    """A jitted JAX function of the flat variables as a CasADi function, with an optional Jacobian callback."""
-
-    def __init__(self, name, n_in, rows, cols, fn, jac=None):
-        ca.Callback.__init__(self)
-        self.n_in, self.rows, self.cols, self.fn, self.jac = n_in, rows, cols, fn, jac
-        self.construct(name, {})
-
-    def get_n_in(self):
-        return 1
-
-    def get_n_out(self):
-        return 1
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(self.n_in, 1)
-
-    def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(self.rows, self.cols)
-
-    def eval(self, arg):
-        return [np.asarray(self.fn(np.asarray(arg[0]).ravel()), float)]
-
-    def has_jacobian(self):
-        return self.jac is not None
-
-    def get_jacobian(self, name, inames, onames, opts):
-        x, out = ca.MX.sym("x", self.n_in), ca.MX.sym("out", self.rows, self.cols)
-        return ca.Function(name, [x, out], [self.jac(x)], inames, onames)
-
-
-class _LastPoint:
-    """Memoises a jitted function of the flat variables at the last point asked for."""
-
-    def __init__(self, fn):
-        self.fn, self.key, self.value = fn, None, None
-
-    def __call__(self, x):
-        x = np.asarray(x, float).ravel()
-        if self.key is None or not np.array_equal(self.key, x):
-            self.key, self.value = x.copy(), self.fn(jnp.asarray(x))
-        return self.value
-
-
 def _solve_casadi(problem, free0, options):
     """IPOPT with the wheel limits as hard constraints; the JAX rollout enters through CasADi callbacks that
     evaluate it and its Jacobian (forward-mode AD, one JVP per coefficient), with a limited-memory Hessian."""
-    shape, n = free0.shape, free0.size
+    shape = free0.shape
 
     def stacked(x):
         err, rows = problem.parts(x.reshape(shape))
-        out = jnp.concatenate([err[None], rows])
-        return out, out
+        return jnp.concatenate([err[None], rows])
 
-    # one compilation gives the objective, the limit rows and all their derivatives (forward mode: one JVP per
-    # free coefficient, fewer than the rows); IPOPT asks for them at the same points
-    jac_value = _LastPoint(jax.jit(jax.jacfwd(stacked, has_aux=True)))
-    m = int(jac_value(np.asarray(free0).ravel())[1].shape[0]) - 1
-    jac_f = _JaxCallback("df", n, 1, n, lambda x: jac_value(x)[0][:1])
-    jac_g = _JaxCallback("dg", n, m, n, lambda x: jac_value(x)[0][1:])
-    callbacks = [
-        jac_f,
-        jac_g,
-        _JaxCallback("f", n, 1, 1, lambda x: jac_value(x)[1][:1], jac_f),
-        _JaxCallback("g", n, m, 1, lambda x: jac_value(x)[1][1:], jac_g),
-    ]
-    x = ca.MX.sym("x", n)
-    ipopt = {
-        "hessian_approximation": "limited-memory",
-        "print_level": 0,
-        "sb": "yes",
-        "tol": 1e-6,
-        "max_iter": int(options.get("max_iter", 150)),
-        **dict(options.get("ipopt", {})),
-    }
-    nlp = {"x": x, "f": callbacks[2](x), "g": callbacks[3](x)}
-    solver = ca.nlpsol("tracking", "ipopt", nlp, {"ipopt": ipopt, "print_time": False})
-    sol = solver(x0=np.asarray(free0).ravel(), lbg=-np.ones(m), ubg=np.ones(m))
-    return np.asarray(sol["x"]).reshape(shape), solver.stats().get("return_status", "unknown")
+    m = int(jax.eval_shape(stacked, jnp.asarray(free0).ravel()).shape[0]) - 1
+    ipopt = {"max_iter": int(options.get("max_iter", 150)), **dict(options.get("ipopt", {}))}
+    x, status, _ = _casadi_jax.ipopt(
+        "tracking", stacked, np.asarray(free0).ravel(), -np.ones(m), np.ones(m), options=ipopt, one_program=True
+    )
+    return x.reshape(shape), status
 
 
 def _validate(formation, track, limits, optimal_profile, backend, options):

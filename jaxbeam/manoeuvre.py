@@ -1,0 +1,734 @@
+"""The fastest collision-free manoeuvre through a corridor: a free C2 beam motion, rest to rest, in minimum time.
+
+The beam has three free degrees of freedom (x_M, y_M, φ); the robots steer it through their junction angles β_f,
+which the inverse kinematics integrate along the motion. Following a centreline with the beam tangent to it
+wastes them: in a narrow hallway the beam must cut the corner and turn like a ladder carried round a bend. Here
+the motion is a :class:`~jaxbeam.motion.SplineMotion` — a quartic B-spline in τ = t/T whose first and last four
+control poses are pinned to ``start`` and ``goal`` (rest to rest, zero acceleration and jerk at both ends) — and
+the problem is
+
+    min T   s.t.  |α̇|, |α̈| (|α⃛|, ṡ) within the wheel limits,  |β_f| ≤ β_max,  clearance ≥ margin
+
+at every step of the RK4 rollout (:func:`jaxbeam.rollout`'s core), the clearance being the exact signed distance
+of every body (:class:`~jaxbeam.geometry.Footprint`) from every wall (:func:`jaxbeam.geometry.clearance`).
+
+It is solved in two phases from the time-optimal motion along a ``guide`` track (which usually collides):
+
+1. **Untangle** (both backends): with T fixed, Adam moves the control poses to clear the walls by the margin and
+   keep β_f within its bound (squared penalties, plus a small weight on the wheel rates that keeps the path
+   smooth), differentiating through the rollout. The clearance and β_f depend only on the path, not on its
+   timing, so the result is then slowed uniformly onto the wheel limits: a feasible start.
+2. **Minimise T**: ``backend="casadi"`` hands the objective and every row, with their Jacobians from JAX
+   (forward mode), to IPOPT as hard constraints; ``backend="optax"`` minimises T in an augmented Lagrangian with
+   Adam, ``jax.vmap``-ed over a batch of formations.
+
+Every result is re-simulated at ``RECHECK``× finer steps: it is slowed uniformly if a wheel limit is exceeded
+between steps (exact: slowing by k divides rates by k and accelerations by k²), and, if the clearance dips more
+than ``CLEARANCE_TOLERANCE`` below the margin between steps, re-solved with the margin raised by the dip. A
+motion that still collides, or breaks the β_f bound, is returned with ``Status.INFEASIBLE`` and its best
+clearance — never called converged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from jaxbeam import _casadi_jax, _checks, _spline
+from jaxbeam._pytree import pytree_dataclass
+from jaxbeam._status import Status
+from jaxbeam.formation import Formation
+from jaxbeam.geometry import Clearance, Corridor, Footprint, body_wall_distances, clearance, footprint_polygons
+from jaxbeam.integrators import RK4
+from jaxbeam.limits import TOLERANCE, TracedLimits, WheelLimits
+from jaxbeam.motion import Motion, PathMotion, SplineMotion
+from jaxbeam.rollout import Trajectory, count, rollout_steps
+from jaxbeam.track import track_from_waypoints
+
+__all__ = ["CLEARANCE_TOLERANCE", "RECHECK", "CorridorResult", "NarrowestResult", "narrowest_corridor", "through_corridor"]
+
+DEGREE = 4  # quartic: four pinned controls at each end give rest with zero acceleration and jerk
+RECHECK = 10
+"""The dense re-check's steps per optimised step."""
+CLEARANCE_TOLERANCE = 1e-3
+"""m: how far the clearance may dip below the margin between optimised steps on the dense re-check."""
+_BACKENDS = ("casadi", "optax")
+_COMMON = ("start_steps", "start_lr", "rounds")
+_OPTIONS = {"casadi": ("max_iter", "ipopt", *_COMMON), "optax": ("outer", "inner", "lr", *_COMMON)}
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class CorridorResult:
+    """Outcome of :func:`jaxbeam.optimize.through_corridor`. For a batch of B formations (optax) every array gains
+    a leading B axis, ``status``/``message`` become tuples and ``motion``/``trajectory``/``clearance`` are
+    stacked pytrees.
+
+    Attributes:
+        duration: T, s. status: ``CONVERGED``, ``MAX_ITERATIONS`` (feasible, maybe not the fastest),
+            ``INFEASIBLE`` (the best motion found still collides or breaks the β_f bound) or ``FAILED``.
+        message: a plain sentence saying what happened and what to do.
+        motion: the :class:`~jaxbeam.motion.SplineMotion` to pass to :func:`jaxbeam.rollout`.
+        trajectory: its rollout at the optimised ``n_steps`` (a :class:`~jaxbeam.rollout.Trajectory`).
+        clearance: the :class:`~jaxbeam.geometry.Clearance` on the dense re-check (``RECHECK``× finer steps):
+            ``min_clearance`` (m) is its minimum, ``binding_time`` (s), ``binding_body`` (0 … n − 1 robots, n the
+            beam) and ``binding_wall`` say where it binds. max_violation: the largest relative excess over a
+            wheel limit on the dense re-check (≤ 0.1 % once slowed onto them). max_beta: largest |β_f|, rad.
+        guide_duration: the time-optimal duration along the guide (s), and guide_clearance its min clearance (m;
+            negative where following the guide collides). margin: the required clearance, m. backend,
+            iterations (of the minimum-time phase), solve_time_s: bookkeeping.
+    """
+
+    duration: float | np.ndarray
+    status: Status | tuple[Status, ...]
+    message: str | tuple[str, ...]
+    motion: SplineMotion
+    trajectory: Trajectory
+    clearance: Clearance
+    min_clearance: float | np.ndarray
+    binding_time: float | np.ndarray
+    binding_body: int | np.ndarray
+    binding_wall: int | np.ndarray
+    max_violation: float | np.ndarray
+    max_beta: float | np.ndarray
+    guide_duration: float | np.ndarray
+    guide_clearance: float | np.ndarray
+    margin: float
+    backend: str
+    iterations: int | np.ndarray
+    solve_time_s: float
+
+    @property
+    def success(self) -> bool | np.ndarray:
+        """True where the motion is collision-free within the limits and the solver converged."""
+        if isinstance(self.status, Status):
+            return self.status is Status.CONVERGED
+        return np.array([s is Status.CONVERGED for s in self.status])
+
+    @property
+    def feasible(self) -> bool | np.ndarray:
+        """True where the returned motion keeps the clearance, the β_f bound and the limits (converged or not)."""
+        if isinstance(self.status, Status):
+            return self.status in (Status.CONVERGED, Status.MAX_ITERATIONS)
+        return np.array([s in (Status.CONVERGED, Status.MAX_ITERATIONS) for s in self.status])
+
+
+@pytree_dataclass(static=("n_steps", "jerk"))
+class _Problem:
+    """The manoeuvre in the flat variables x = (u, free control poses): T = t_ref·u. A pytree: one compilation
+    per shape, whatever the geometry, corridor coordinates, margin or limit values."""
+
+    formation: Formation
+    start: jax.Array
+    goal: jax.Array
+    t_ref: jax.Array
+    corridor: Corridor
+    footprint: Footprint
+    margin: jax.Array
+    scale: jax.Array  # the clearance rows' length unit, m: max(margin, 1 cm)
+    beta_bound: jax.Array
+    limits: TracedLimits
+    n_steps: int
+    jerk: bool
+
+    def motion(self, x) -> SplineMotion:
+        return SplineMotion.rest_to_rest(self.start, self.goal, x[1:].reshape(-1, 3), self.t_ref * x[0], degree=DEGREE)
+
+    def rollout(self, x, n_steps=None) -> Trajectory:
+        n = self.n_steps if n_steps is None else n_steps
+        beta_f0 = jnp.zeros((self.formation.n_robots,), x.dtype)
+        dt = self.t_ref * x[0] / n
+        return rollout_steps(self.formation, self.motion(x), beta_f0, dt, n, RK4(), order=2 if self.jerk else 1)
+
+    def limit_rows(self, traj):
+        """``[(signed ratio to a limit, p)]`` per limit: slowing the motion uniformly by k scales the ratio by
+        1/k^p (rates and the speed p = 1, accelerations 2, jerks 3)."""
+        lim = self.limits
+        rows = [(traj.wheel_rates / lim.max_rate, 1), (traj.wheel_accel / lim.max_accel, 2)]
+        if self.jerk:
+            rows.append((traj.wheel_jerk / lim.max_jerk, 3))
+        if lim.max_speed is not None:
+            rows.append((traj.speed / lim.max_speed, 1))
+        return rows
+
+    def parts(self, x, n_steps=None):
+        """``(limit rows, β rows, clearance (N, bodies))``: signed ratios to the limits (|row| ≤ 1 where they hold),
+        β_f / β_max, and the signed distance of each body from the nearest wall, m."""
+        traj = self.rollout(x, n_steps)
+        rows = jnp.concatenate([r.ravel() for r, _ in self.limit_rows(traj)])
+        polygons = footprint_polygons(self.formation, traj.pose, traj.beta_f, self.footprint)
+        distance = jnp.min(body_wall_distances(polygons, self.corridor), -1)
+        return rows, (traj.beta_f / self.beta_bound).ravel(), distance
+
+
+def _slowdown(rows):
+    """The factor k by which slowing uniformly puts the peak of ``rows`` (:meth:`_Problem.limit_rows`) exactly on
+    the limits (k < 1: it may speed up)."""
+    return jnp.max(jnp.stack([jnp.max(jnp.abs(r)) ** (1.0 / p) for r, p in rows]))
+
+
+def _untangle_loss(problem: _Problem, free, u):
+    x = jnp.concatenate([u[None], free])
+    rows, beta, distance = problem.parts(x)
+    target = problem.margin + 0.5 * problem.scale  # aim past the margin: the smoothing term holds the path back
+    collide = jnp.sum(jax.nn.relu(target - distance) ** 2) / problem.scale**2
+    bend = jnp.sum(jax.nn.relu(jnp.abs(beta) - 0.9) ** 2)
+    return collide + bend + 0.1 * jnp.mean(rows**2), (jnp.min(distance), jnp.max(jnp.abs(beta)))
+
+
+@jax.jit
+def _entanglement(problem: _Problem, x):
+    """(min clearance, max |β_f|/β_max) of x."""
+    return _untangle_loss(problem, x[1:], x[0])[1]
+
+
+@jax.jit
+def _untangle(problem: _Problem, x, opt_state, steps, lr):
+    """``steps`` Adam steps of the untangling penalty at fixed T (traced count: one compilation)."""
+    opt = optax.adam(lr)
+    grad = jax.grad(_untangle_loss, argnums=1, has_aux=True)
+
+    def step(_, state):
+        free, opt_state = state
+        g, _ = grad(problem, free, x[0])
+        updates, opt_state = opt.update(g, opt_state, free)
+        return optax.apply_updates(free, updates), opt_state
+
+    free, opt_state = jax.lax.fori_loop(0, steps, step, (x[1:], opt_state))
+    _, (closest, bent) = _untangle_loss(problem, free, x[0])
+    return jnp.concatenate([x[:1], free]), opt_state, closest, bent
+
+
+@jax.jit
+def _retime(problem: _Problem, x):
+    """x slowed (or sped up) uniformly so that its peak lies 0.1 % inside the wheel limits."""
+    rows = problem.limit_rows(problem.rollout(x))
+    return x.at[0].multiply(_slowdown(rows) * (1 + TOLERANCE))
+
+
+def _stacked(problem: _Problem, u_start):
+    def stacked(x):
+        rows, beta, distance = problem.parts(x)
+        gap = (distance.ravel() - problem.margin) / problem.scale
+        return jnp.concatenate([(x[0] / u_start)[None], rows, beta, gap])
+
+    return stacked
+
+
+def _solve_casadi(problem: _Problem, x0, options):
+    """IPOPT with every row hard, from the untangled start (feasible, or nearly): the barrier begins small
+    (mu_init 1e-4) and the start is not pushed inside the bounds, since thousands of rows near their bounds
+    would otherwise drown the objective (measured: 35 iterations to converge instead of none in 300)."""
+    n_rows, n_beta, n_gap = (int(a.size) for a in jax.eval_shape(problem.parts, jnp.asarray(x0)))
+    lbg = np.concatenate([-np.ones(n_rows + n_beta), np.zeros(n_gap)])
+    ubg = np.concatenate([np.ones(n_rows + n_beta), np.full(n_gap, np.inf)])
+    lbx = np.full(x0.size, -np.inf)
+    lbx[0] = 1e-3 * x0[0]
+    ipopt = {"max_iter": int(options.get("max_iter", 200))}
+    ipopt.update(mu_init=1e-4, bound_push=1e-6, bound_frac=1e-6, slack_bound_push=1e-6, slack_bound_frac=1e-6)
+    ipopt.update(dict(options.get("ipopt", {})))
+    return _casadi_jax.ipopt("corridor", _stacked(problem, float(x0[0])), x0, lbg, ubg, lbx=lbx, options=ipopt)
+
+
+@jax.jit
+def _augmented_lagrangian(problem: _Problem, x0, outer, inner, lr):
+    """Minimum T in an augmented Lagrangian: ``outer`` multiplier updates, each after ``inner`` Adam steps."""
+    u_start = x0[0]
+
+    def parts(x):
+        rows, beta, distance = problem.parts(x)
+        cons = jnp.concatenate([jnp.abs(rows) - 1, jnp.abs(beta) - 1, (problem.margin - distance.ravel()) / problem.scale])
+        return x[0] / u_start, cons
+
+    def augmented(x, lam, rho):
+        obj, cons = parts(x)
+        return obj + jnp.sum(jnp.maximum(0.0, lam + rho * cons) ** 2 - lam**2) / (2 * rho)
+
+    grad = jax.grad(augmented)
+    # the duration's variable u moves on its own scale (a fraction of the start), the control poses in metres
+    step_scale = jnp.concatenate([u_start[None], jnp.ones_like(x0[1:])])
+    opt = optax.adam(lr)
+
+    def outer_step(_, state):
+        x, lam, rho = state
+
+        def inner_step(_, inner_state):
+            x, opt_state = inner_state
+            updates, opt_state = opt.update(grad(x, lam, rho), opt_state, x)
+            return x + updates * step_scale, opt_state
+
+        x, _ = jax.lax.fori_loop(0, inner, inner_step, (x, opt.init(x)))
+        _, cons = parts(x)
+        return x, jnp.maximum(0.0, lam + rho * cons), jnp.minimum(rho * 2.0, 1e4)
+
+    lam0 = jnp.zeros_like(parts(x0)[1])
+    x, _, _ = jax.lax.fori_loop(0, outer, outer_step, (x0, lam0, jnp.asarray(10.0, x0.dtype)))
+    return x
+
+
+def _fit(motion: Motion, start, goal, spans: int, n_samples: int) -> np.ndarray:
+    """Interior control poses (spans − 4, 3) whose rest-to-rest spline from ``start`` to ``goal`` fits
+    ``motion``'s poses in time (least squares at ``n_samples`` times; φ unwrapped)."""
+    duration = motion.duration
+    tau = np.linspace(0.0, 1.0, n_samples)
+    pose = np.array(motion.pose_twist(jnp.asarray(tau * duration))[0], float)
+    pose[:, 2] = np.unwrap(pose[:, 2])
+    pose[:, 2] += 2 * np.pi * np.round((start[2] - pose[0, 2]) / (2 * np.pi))  # on start's branch of φ
+    basis = _spline.values(spans, tau, DEGREE)
+    pinned = basis[:, :DEGREE] @ np.tile(start, (DEGREE, 1)) + basis[:, -DEGREE:] @ np.tile(goal, (DEGREE, 1))
+    return np.linalg.lstsq(basis[:, DEGREE:-DEGREE], pose - pinned, rcond=None)[0]
+
+
+def _vmapped(fn, batched: bool, in_axes):
+    return jax.vmap(fn, in_axes=in_axes) if batched else fn
+
+
+def _start(problems, x, batched, steps, lr):
+    """Phase 1 in chunks until every formation clears the walls by its margin within the β_f bound (or
+    ``steps`` Adam steps are spent); then each is slowed onto its limits."""
+    state = (_vmapped(lambda xi: optax.adam(lr).init(xi[1:]), batched, 0))(x)
+    untangle = _vmapped(_untangle, batched, (0, 0, 0, None, None))
+    done, chunk = 0, 200
+    while True:
+        closest, bent = _vmapped(_entanglement, batched, (0, 0))(problems, x)
+        margin = np.asarray(problems.margin)
+        if (np.all(np.asarray(closest) >= margin) and np.all(np.asarray(bent) <= 0.97)) or done >= steps:
+            break
+        n = min(chunk, steps - done)
+        x, state, _, _ = untangle(problems, x, state, n, lr * 0.8 ** (done // chunk))  # finer steps as it settles
+        done += n
+    return _vmapped(_retime, batched, (0, 0))(problems, x), np.asarray(closest), np.asarray(bent)
+
+
+@partial(jax.jit, static_argnames="n_steps")
+def _dense(problem: _Problem, x, n_steps: int):
+    """The rollout at ``n_steps``, its slowdown factor onto the limits, its largest ratio to a limit and its
+    clearance (one compiled program per shape)."""
+    traj = problem.rollout(x, n_steps)
+    rows = problem.limit_rows(traj)
+    peak = jnp.max(jnp.stack([jnp.max(jnp.abs(r)) for r, _ in rows]))
+    return traj, _slowdown(rows), peak, clearance(problem.formation, traj, problem.corridor, problem.footprint)
+
+
+def _recheck(problem: _Problem, x):
+    """The dense re-check of one solution (``RECHECK``× finer steps), slowed onto the limits where it exceeds
+    them between steps: ``(x, fine trajectory, Clearance, max violation)``."""
+    x = np.array(x, float)
+    for attempt in range(3):
+        traj, k, peak, c = _dense(problem, jnp.asarray(x), problem.n_steps * RECHECK)
+        if not float(k) > 1 + TOLERANCE / 2 or attempt == 2:
+            break
+        x[0] *= float(k) * (1 + TOLERANCE / 4)
+    return x, traj, c, float(peak) - 1.0
+
+
+def _body_name(body: int, n_robots: int) -> str:
+    return "the beam" if body == n_robots else f"robot {body + 1}"
+
+
+def _stack(trees):
+    return jax.tree.map(lambda *leaves: jnp.stack(leaves), *trees)
+
+
+def _pose(name: str, value) -> np.ndarray:
+    try:
+        p = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name}={value!r} is not a pose; give (x_M, y_M, φ) in metres and rad") from err
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise ValueError(f"{name}={value!r} is invalid; give a finite pose (x_M, y_M, φ) of shape (3,), m and rad")
+    return p
+
+
+def _formations(formation) -> list[Formation]:
+    if not isinstance(formation, Formation):
+        raise ValueError(f"formation={_checks.describe(formation)} must be a jaxbeam Formation")
+    shape = np.shape(formation.beam_length)
+    if len(shape) > 1:
+        raise ValueError(f"formation has batch shape {shape}; give one formation or a batch with one leading axis")
+    if not shape:
+        return [formation]
+    return [jax.tree.map(lambda a, i=i: a[i], formation) for i in range(shape[0])]
+
+
+def validate(formation, corridor, start, goal, limits, footprint, margin, beta_bound, backend, options):
+    """Argument checks of :func:`through_corridor`; returns ``(formations, start, goal, footprint, margin,
+    beta_bound)``."""
+    formations = _formations(formation)
+    if len(formations) > 1 or np.ndim(formation.beam_length) == 1:
+        if backend != "optax":
+            raise ValueError(
+                f"formation is a batch of {len(formations)}; backend={backend!r} solves one formation at a time: "
+                "use backend='optax' for a batch, or loop over the formations"
+            )
+    if not isinstance(corridor, Corridor):
+        raise ValueError(f"corridor={_checks.describe(corridor)} must be a jaxbeam Corridor (see jaxbeam.hallway)")
+    start, goal = _pose("start", start), _pose("goal", goal)
+    if not isinstance(limits, WheelLimits):
+        raise ValueError(f"limits={_checks.describe(limits)} must be a jaxbeam.WheelLimits")
+    limits.require("max_accel", needed_by="through_corridor")
+    footprint = Footprint() if footprint is None else footprint
+    if not isinstance(footprint, Footprint):
+        raise ValueError(f"footprint={_checks.describe(footprint)} must be a jaxbeam Footprint or None")
+    try:
+        margin = float(margin)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"margin={margin!r} is not a number; give the required clearance in metres (>= 0)") from err
+    if not math.isfinite(margin) or margin < 0:
+        raise ValueError(f"margin={margin!r} is invalid; give the required clearance in metres (a finite number >= 0)")
+    beta_bound = _checks.positive("beta_bound", beta_bound, "the junction-angle bound |β_f| in rad, below pi")
+    if beta_bound >= math.pi:
+        raise ValueError(f"beta_bound={beta_bound!r} is invalid; give the bound on |β_f| in rad, below pi")
+    if backend not in _BACKENDS:
+        raise ValueError(f"backend={backend!r} is unknown; choose one of {_BACKENDS}")
+    unknown = sorted(set(options) - set(_OPTIONS[backend]))
+    if unknown:
+        raise ValueError(
+            f"options={unknown} are not {backend} options of through_corridor; choose from {list(_OPTIONS[backend])}"
+        )
+    for name, pose in (("start", start), ("goal", goal)):
+        for f in formations:
+            at_rest = float(_rest_clearance(f, pose, corridor, footprint))
+            if at_rest < margin:
+                raise ValueError(
+                    f"{name}={pose.tolist()} leaves the bodies {at_rest:.3f} m from the walls (robots along the beam), "
+                    f"less than margin={margin:g} m: move the {name} pose further inside the corridor"
+                )
+    return formations, start, goal, footprint, margin, beta_bound
+
+
+@jax.jit
+def _rest_clearance(formation, pose, corridor_, footprint):
+    """Clearance of the formation at ``pose`` with the robots along the beam (β_f = 0), m."""
+    beta_f = jnp.zeros((formation.n_robots,), jnp.result_type(float))
+    polygons = footprint_polygons(formation, jnp.asarray(pose, beta_f.dtype), beta_f, footprint)
+    return jnp.min(body_wall_distances(polygons, corridor_))
+
+
+def through_corridor(
+    formation: Formation,
+    corridor: Corridor,
+    start,
+    goal,
+    limits: WheelLimits,
+    *,
+    guide_motions: list[Motion],
+    initial_motions: list[Motion] | None = None,
+    footprint: Footprint | None = None,
+    margin: float = 0.02,
+    beta_bound: float = math.radians(80.0),
+    backend: str = "casadi",
+    spans: int = 16,
+    n_steps: int = 120,
+    options: dict | None = None,
+) -> CorridorResult:
+    """The minimum-time collision-free rest-to-rest motion from ``start`` to ``goal`` (see the module docstring).
+
+    :func:`jaxbeam.optimize.through_corridor` computes the time-optimal motion along its guide and calls this.
+
+    Args:
+        formation: one formation, or (``backend="optax"``) a batch with one leading axis.
+        corridor: the walls. start, goal: beam poses (x_M, y_M, φ) at rest, m and rad (robots along the beam at
+            the start). limits: wheel limits (``max_accel`` required; ``max_jerk``, ``max_speed`` honoured).
+        guide_motions: per formation, the motion along the guide (its duration and clearance are reported).
+        initial_motions: per formation, the motion the optimisation starts from (default the guide's).
+        footprint: the bodies (default AmigoBot). margin: required clearance at every step, m (≥ 0).
+        beta_bound: bound on every |β_f|, rad (default 80°). backend: ``"casadi"`` or ``"optax"``.
+        spans: B-spline spans of the motion (≥ 2; ``spans − 4`` free control poses). n_steps: RK4 steps of the
+            optimised rollout (the re-check takes ``RECHECK``× more). options: ``start_steps`` (Adam steps of the
+            untangling phase at most, 3000), ``start_lr`` (0.01), ``rounds`` (re-solves when the clearance dips
+            between steps, 2); casadi ``max_iter`` (200), ``ipopt`` (IPOPT options); optax ``outer`` (10),
+            ``inner`` (150), ``lr`` (0.002).
+
+    Returns:
+        A :class:`CorridorResult`.
+    """
+    options = dict(options or {})
+    formations, start, goal, footprint, margin, beta_bound = validate(
+        formation, corridor, start, goal, limits, footprint, margin, beta_bound, backend, options
+    )
+    spans, n_steps = count("spans", spans), count("n_steps", n_steps)
+    if spans < 2 * DEGREE - 3:
+        raise ValueError(f"spans={spans} is too few; give spans >= {2 * DEGREE - 3} (spans - 4 free control poses)")
+    initial_motions = guide_motions if initial_motions is None else initial_motions
+    tic = time.perf_counter()
+    dtype = jnp.result_type(float)
+    problems, xs = [], []
+    for f, motion in zip(formations, initial_motions, strict=True):
+        free = _fit(motion, start, goal, spans, 2 * n_steps + 1)
+        problems.append(
+            _Problem(
+                f,
+                jnp.asarray(start, dtype),
+                jnp.asarray(goal, dtype),
+                jnp.asarray(motion.duration, dtype),
+                corridor,
+                footprint,
+                jnp.asarray(margin, dtype),
+                jnp.asarray(max(margin, 0.01), dtype),
+                jnp.asarray(beta_bound, dtype),
+                limits.traced(dtype),
+                n_steps,
+                limits.max_jerk is not None,
+            )
+        )
+        xs.append(jnp.concatenate([jnp.ones((1,), dtype), jnp.asarray(free.ravel(), dtype)]))
+    batched = np.ndim(formation.beam_length) == 1
+    stacked_problem = _stack(problems) if batched else problems[0]
+    x = jnp.stack(xs) if batched else xs[0]
+    steps = int(options.get("start_steps", 3000))
+    x, _, _ = _start(stacked_problem, x, batched, steps, float(options.get("start_lr", 0.01)))
+    if backend == "optax":
+        solve = _optax_solver(options)
+        x = np.asarray(_vmapped(solve, batched, (0, 0))(stacked_problem, x))
+        raws, iterations = ["optax"] * len(problems), [int(options.get("outer", 10)) * int(options.get("inner", 150))]
+        iterations = iterations * len(problems)
+        x = [x[b] for b in range(len(problems))] if batched else [x]
+    else:
+        x, raw, its = _solve_casadi(problems[0], np.asarray(x), options)
+        x, raws, iterations = [x], [raw], [its]
+    results = []
+    for b, problem in enumerate(problems):
+        result = _finish(problem, x[b], raws[b], iterations[b], guide_motions[b], backend, options, margin)
+        results.append(result)
+    toc = time.perf_counter() - tic
+    if not batched:
+        return dataclasses.replace(results[0], solve_time_s=toc)
+    return _combine(results, toc)
+
+
+def _optax_solver(options):
+    outer, inner = int(options.get("outer", 10)), int(options.get("inner", 150))
+    lr = float(options.get("lr", 0.002))
+
+    def solve(problem, x):
+        x = _augmented_lagrangian(problem, x, outer, inner, lr)
+        return _retime(problem, x)
+
+    return solve
+
+
+def _finish(problem: _Problem, x, raw, iterations, guide_motion, backend, options, margin) -> CorridorResult:
+    """Dense re-check, re-solves with a raised margin where the clearance dips between steps, status."""
+    rounds = int(options.get("rounds", 2))
+    x, fine, c, violation = _recheck(problem, x)
+    raised = problem
+    for _ in range(rounds):
+        dip = margin - float(c.min)
+        if not (dip > CLEARANCE_TOLERANCE and float(c.min) > margin - 10 * problem.scale):
+            break  # clear on the dense grid, or so far off that the start, not the step, is the problem
+        raised = dataclasses.replace(raised, margin=raised.margin + dip + CLEARANCE_TOLERANCE / 2)
+        if backend == "casadi":
+            x, raw, its = _solve_casadi(raised, np.asarray(x), options)
+        else:
+            x, its = np.asarray(_optax_solver(options)(raised, jnp.asarray(x))), iterations
+        iterations += its
+        x, fine, c, violation = _recheck(problem, x)
+    x = jnp.asarray(x)
+    traj = problem.rollout(x)
+    max_beta = float(jnp.max(jnp.abs(fine.beta_f)))
+    guide_traj = rollout_steps(
+        problem.formation,
+        guide_motion,
+        jnp.zeros((problem.formation.n_robots,), x.dtype),
+        jnp.asarray(guide_motion.duration / problem.n_steps, x.dtype),
+        problem.n_steps,
+        RK4(),
+        order=1,
+    )
+    guide_c = clearance(problem.formation, guide_traj, problem.corridor, problem.footprint)
+    duration = float(problem.t_ref * x[0])
+    status, message = _outcome(problem, raw, duration, c, violation, max_beta, guide_motion.duration, float(guide_c.min))
+    return CorridorResult(
+        duration=duration,
+        status=status,
+        message=message,
+        motion=problem.motion(x),
+        trajectory=traj,
+        clearance=c,
+        min_clearance=float(c.min),
+        binding_time=float(c.time),
+        binding_body=int(c.body),
+        binding_wall=int(c.wall),
+        max_violation=violation,
+        max_beta=max_beta,
+        guide_duration=float(guide_motion.duration),
+        guide_clearance=float(guide_c.min),
+        margin=margin,
+        backend=backend,
+        iterations=int(iterations),
+        solve_time_s=0.0,
+    )
+
+
+def _outcome(problem, raw, duration, c, violation, max_beta, guide_duration, guide_clearance):
+    n = problem.formation.n_robots
+    where = f"at t = {float(c.time):.2f} s, {_body_name(int(c.body), n)} to wall {int(c.wall)}"
+    guide = (
+        f"following the guide takes {guide_duration:.3f} s and "
+        + ("collides" if guide_clearance < 0 else "clears the walls")
+        + f" (clearance {guide_clearance:+.3f} m)"
+    )
+    margin, bound = float(problem.margin), float(problem.beta_bound)
+    if not (np.isfinite(duration) and np.isfinite(float(c.min)) and np.isfinite(violation)):
+        return Status.FAILED, f"the solve produced non-finite values ({raw}); check the limits, poses and corridor"
+    if float(c.min) < margin - CLEARANCE_TOLERANCE:
+        return Status.INFEASIBLE, (
+            f"no collision-free motion found: the best clearance reached is {float(c.min):+.4f} m {where}, below "
+            f"margin {margin:g} m; widen the corridor, lower the margin, or give a guide with more room ({guide})"
+        )
+    if max_beta > bound * (1 + TOLERANCE):
+        return Status.INFEASIBLE, (
+            f"no motion found within the junction-angle bound: |β_f| reaches {math.degrees(max_beta):.1f}° > "
+            f"{math.degrees(bound):.1f}°; widen the corridor or raise beta_bound ({guide})"
+        )
+    summary = f"T = {duration:.3f} s, min clearance {float(c.min):.4f} m {where} (margin {margin:g} m); {guide}"
+    if raw in ("optax", "Solve_Succeeded", "Solved_To_Acceptable_Level"):
+        return Status.CONVERGED, f"collision-free within the limits: {summary}"
+    return Status.MAX_ITERATIONS, (
+        f"IPOPT stopped ({raw}) at a collision-free motion within the limits that may not be the fastest: "
+        f"{summary}; raise options['max_iter']"
+    )
+
+
+def _combine(results: list[CorridorResult], toc: float) -> CorridorResult:
+    def arr(name):
+        return np.array([getattr(r, name) for r in results])
+
+    fields = {f.name: arr(f.name) for f in dataclasses.fields(CorridorResult)}
+    fields.update(
+        status=tuple(r.status for r in results),
+        message=tuple(r.message for r in results),
+        motion=_stack([r.motion for r in results]),
+        trajectory=_stack([r.trajectory for r in results]),
+        clearance=_stack([r.clearance for r in results]),
+        margin=results[0].margin,
+        backend=results[0].backend,
+        solve_time_s=toc,
+    )
+    return CorridorResult(**fields)
+
+
+# ----------------------------------------------------------------------------------------------- narrowest corridor
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class NarrowestResult:
+    """Outcome of :func:`jaxbeam.optimize.narrowest_corridor`.
+
+    Attributes:
+        width: the narrowest equal-leg hallway width found passable (m), within ``tol`` of the narrowest
+            infeasible one tried (NaN when even ``high`` is not passable). status: ``CONVERGED`` or
+            ``INFEASIBLE``. message: a plain sentence. result: the :class:`CorridorResult` at ``width`` (at
+            ``high`` when infeasible). history: ``(width, status, duration, min_clearance)`` per solve.
+        bounds: necessary widths from the rigid parts alone (right-angled corners; NaN for other angles), m:
+            ``beam`` — a rectangle l × W passes only if l ≤ 2(√2·w − W), so w ≥ (l/2 + W)/√2; ``thin_beam`` — the
+            ladder bound for a segment of length l, w ≥ l/(2√2) (from L ≤ (a^(2/3) + b^(2/3))^(3/2) with a = b);
+            ``body`` — one robot body, w ≥ max(W_b, (L_b/2 + W_b)/√2). lower_bound: the largest of them.
+    """
+
+    width: float
+    status: Status
+    message: str
+    result: CorridorResult
+    history: tuple
+    bounds: dict
+    lower_bound: float
+
+
+def rigid_bounds(formation: Formation, footprint: Footprint, angle: float) -> dict:
+    """The necessary equal-leg widths of :class:`NarrowestResult` ``bounds`` (NaN unless the corner is right)."""
+    if not math.isclose(angle, math.pi / 2):
+        return {"beam": math.nan, "thin_beam": math.nan, "body": math.nan}
+    l, w_beam = float(formation.beam_length), float(footprint.beam_width)
+    length, width = float(footprint.body_length), float(footprint.body_width)
+    root2 = math.sqrt(2.0)
+    return {
+        "beam": (l / 2 + w_beam) / root2,
+        "thin_beam": l / (2 * root2),
+        "body": max(width, (length / 2 + width) / root2),
+    }
+
+
+def hallway_manoeuvre(formation: Formation, footprint: Footprint, angle: float, leg: float, radius: float):
+    """Start and goal poses in :func:`jaxbeam.hallway` (corner at the origin) with the whole formation inside each
+    leg, 0.1 m from the leg's open end, and the guide: the centreline filleted at the corner by ``radius``.
+
+    Returns:
+        ``(start (3,), goal (3,), guide Track)``.
+    """
+    polygons = np.asarray(footprint_polygons(formation, np.zeros(3), np.zeros(formation.n_robots), footprint))
+    reach = float(np.max(np.abs(polygons[..., 0])))  # how far the bodies reach along the beam from M
+    into = leg - reach - 0.1
+    if into <= radius / math.tan((math.pi - angle) / 2) + 0.05:
+        raise ValueError(
+            f"leg={leg:g} m is too short for this formation (it reaches {reach:.2f} m from M and the corner of "
+            f"radius {radius:g} m needs room): give leg >= {reach + 0.2 + radius * 2:.2f} m"
+        )
+    d = np.array([math.cos(angle), math.sin(angle)])
+    start = np.array([-into, 0.0, 0.0])
+    goal = np.array([*(into * d), angle])
+    return start, goal, track_from_waypoints([start[:2], [0.0, 0.0], goal[:2]], radius)
+
+
+def narrowest_corridor(
+    formation: Formation,
+    solve: Callable[[float, list[Motion] | None], CorridorResult],
+    *,
+    bounds: dict,
+    low: float,
+    high: float,
+    tol: float,
+    progress: Callable[[int, int], None] | None = None,
+) -> NarrowestResult:
+    """Bisection over the width on ``solve(width, initial_motions)`` (a through-corridor solve of that hallway),
+    each solve starting from the motion found at the narrowest passable width so far."""
+    history = []
+    total = 1 + max(0, math.ceil(math.log2(max(high - low, tol) / tol)))
+
+    def attempt(width, initial):
+        res = solve(width, initial)
+        history.append((width, res.status, res.duration, res.min_clearance))
+        if progress is not None:
+            progress(len(history), total)
+        return res
+
+    lower = max(b for b in bounds.values() if not math.isnan(b)) if any(
+        not math.isnan(b) for b in bounds.values()
+    ) else math.nan
+    best = attempt(high, None)
+    if not best.feasible:
+        return NarrowestResult(
+            math.nan,
+            Status.INFEASIBLE,
+            f"even width={high:g} m is not passable ({best.message}); raise high",
+            best,
+            tuple(history),
+            bounds,
+            lower,
+        )
+    passable, blocked = high, low
+    while passable - blocked > tol:
+        width = 0.5 * (passable + blocked)
+        res = attempt(width, [best.motion])
+        if res.feasible:
+            passable, best = width, res
+        else:
+            blocked = width
+    return NarrowestResult(
+        passable,
+        Status.CONVERGED,
+        f"narrowest passable width {passable:.4f} m (not passable at {blocked:.4f} m) in {best.duration:.3f} s; "
+        f"the rigid parts alone need at least {lower:.3f} m",
+        best,
+        tuple(history),
+        bounds,
+        lower,
+    )
