@@ -213,28 +213,50 @@ def _retime(problem: _Problem, x):
     return x.at[0].multiply(_slowdown(rows) * (1 + TOLERANCE))
 
 
-def _stacked(problem: _Problem, u_start):
-    def stacked(x):
+_ELASTIC = 10.0  # objective weight of a clearance shortfall of one length unit, or of β_f one bound over
+
+
+def _elastic(problem: _Problem, u_start):
+    """The NLP in y = (x, z, b) handed to IPOPT: minimise T/T_start + w·(margin − z)/scale + w·(b − 1) with the
+    clearance ≥ z (z ≤ margin) and |β_f| ≤ b·β_max (b ≥ 1): an exact penalty whose start is strictly feasible
+    whatever the untangling reached, since IPOPT starts its barrier small only from a feasible point."""
+
+    def stacked(y):
+        x, z, b = y[:-2], y[-2], y[-1]
         rows, beta, distance = problem.parts(x)
-        gap = (distance.ravel() - problem.margin) / problem.scale
-        return jnp.concatenate([(x[0] / u_start)[None], rows, beta, gap])
+        shortfall = (problem.margin - z) / problem.scale
+        objective = x[0] / u_start + _ELASTIC * (shortfall + (b - 1.0))
+        gap = (distance.ravel() - z) / problem.scale
+        return jnp.concatenate([objective[None], rows, beta - b, beta + b, gap])
 
     return stacked
 
 
 def _solve_casadi(problem: _Problem, x0, options):
-    """IPOPT with every row hard, from the untangled start (feasible, or nearly): the barrier begins small
-    (mu_init 1e-4) and the start is not pushed inside the bounds, since thousands of rows near their bounds
-    would otherwise drown the objective (measured: 35 iterations to converge instead of none in 300)."""
-    n_rows, n_beta, n_gap = (int(a.size) for a in jax.eval_shape(problem.parts, jnp.asarray(x0)))
-    lbg = np.concatenate([-np.ones(n_rows + n_beta), np.zeros(n_gap)])
-    ubg = np.concatenate([np.ones(n_rows + n_beta), np.full(n_gap, np.inf)])
-    lbx = np.full(x0.size, -np.inf)
-    lbx[0] = 1e-3 * x0[0]
-    ipopt = {"max_iter": int(options.get("max_iter", 200))}
-    ipopt.update(mu_init=1e-4, bound_push=1e-6, bound_frac=1e-6, slack_bound_push=1e-6, slack_bound_frac=1e-6)
+    """IPOPT with every row hard, from the untangled start made strictly feasible by the elastic variables
+    (:func:`_elastic`): the barrier begins small (mu_init 1e-4) and the start is not pushed inside the bounds,
+    since a thousand rows near their bounds would otherwise drown the objective (measured: 35 iterations to
+    converge instead of none in 300)."""
+    x0 = np.asarray(x0, float)
+    rows, beta, distance = (np.asarray(a) for a in _parts(problem, jnp.asarray(x0)))
+    margin, scale = float(problem.margin), float(problem.scale)
+    z0 = min(margin, float(distance.min())) - 1e-4 * scale
+    b0 = max(1.0, float(np.abs(beta).max())) + 1e-4
+    y0 = np.concatenate([x0, [z0, b0]])
+    n_rows, n_beta, n_gap = rows.size, beta.size, distance.size
+    lbg = np.concatenate([-np.ones(n_rows), np.full(n_beta, -np.inf), np.zeros(n_beta + n_gap)])
+    ubg = np.concatenate([np.ones(n_rows), np.zeros(n_beta), np.full(n_beta + n_gap, np.inf)])
+    lbx, ubx = np.full(y0.size, -np.inf), np.full(y0.size, np.inf)
+    lbx[0], lbx[-1], ubx[-2], ubx[-1] = 1e-3 * x0[0], 1.0, margin, math.pi / float(problem.beta_bound)
+    ipopt = {"max_iter": int(options.get("max_iter", 200)), "mu_init": 1e-4}
+    ipopt.update(bound_push=1e-6, bound_frac=1e-6, slack_bound_push=1e-6, slack_bound_frac=1e-6)
     ipopt.update(dict(options.get("ipopt", {})))
-    return _casadi_jax.ipopt("corridor", _stacked(problem, float(x0[0])), x0, lbg, ubg, lbx=lbx, options=ipopt)
+    stacked = _elastic(problem, float(x0[0]))
+    y, raw, its = _casadi_jax.ipopt("corridor", stacked, y0, lbg, ubg, lbx=lbx, ubx=ubx, options=ipopt)
+    return y[:-2], raw, its
+
+
+_parts = jax.jit(lambda problem, x: problem.parts(x))
 
 
 @jax.jit
@@ -291,20 +313,25 @@ def _vmapped(fn, batched: bool, in_axes):
 
 
 def _start(problems, x, batched, steps, lr):
-    """Phase 1 in chunks until every formation clears the walls by its margin within the β_f bound (or
-    ``steps`` Adam steps are spent); then each is slowed onto its limits."""
+    """Phase 1 in chunks of 100 Adam steps until every formation clears the walls by its margin within the β_f
+    bound, or (after 1000 steps at least) the clearance has settled within half a length unit of it, or ``steps``
+    are spent; then each is slowed onto its limits. IPOPT mends a last millimetre from a settled path, but not
+    from a half-moved one (measured: converged in 24-41 iterations from settled starts, failed from 100 and 300
+    steps)."""
     state = (_vmapped(lambda xi: optax.adam(lr).init(xi[1:]), batched, 0))(x)
     untangle = _vmapped(_untangle, batched, (0, 0, 0, None, None))
-    done, chunk = 0, 200
+    margin, scale = np.asarray(problems.margin), np.asarray(problems.scale)
+    done, chunk, previous = 0, 100, -np.inf
     while True:
-        closest, bent = _vmapped(_entanglement, batched, (0, 0))(problems, x)
-        margin = np.asarray(problems.margin)
-        if (np.all(np.asarray(closest) >= margin) and np.all(np.asarray(bent) <= 0.97)) or done >= steps:
+        closest, bent = (np.asarray(a) for a in _vmapped(_entanglement, batched, (0, 0))(problems, x))
+        clear = np.all(closest >= margin) and np.all(bent <= 0.95)
+        settled = done >= 1000 and np.all(closest - previous < 0.02 * scale) and np.all(bent <= 1.0)
+        if clear or (settled and np.all(closest >= margin - 0.5 * scale)) or done >= steps:
             break
         n = min(chunk, steps - done)
-        x, state, _, _ = untangle(problems, x, state, n, lr * 0.8 ** (done // chunk))  # finer steps as it settles
-        done += n
-    return _vmapped(_retime, batched, (0, 0))(problems, x), np.asarray(closest), np.asarray(bent)
+        x, state, _, _ = untangle(problems, x, state, n, lr * 0.9 ** (done // chunk))  # finer steps as it settles
+        done, previous = done + n, closest
+    return _vmapped(_retime, batched, (0, 0))(problems, x), closest, bent
 
 
 @partial(jax.jit, static_argnames="n_steps")
@@ -485,6 +512,7 @@ def through_corridor(
     x = jnp.stack(xs) if batched else xs[0]
     steps = int(options.get("start_steps", 3000))
     x, _, _ = _start(stacked_problem, x, batched, steps, float(options.get("start_lr", 0.01)))
+    starts = [np.asarray(x[b]) for b in range(len(problems))] if batched else [np.asarray(x)]
     if backend == "optax":
         solve = _optax_solver(options)
         x = np.asarray(_vmapped(solve, batched, (0, 0))(stacked_problem, x))
@@ -497,6 +525,18 @@ def through_corridor(
     results = []
     for b, problem in enumerate(problems):
         result = _finish(problem, x[b], raws[b], iterations[b], guide_motions[b], backend, options, margin)
+        if not result.feasible:  # the minimum-time phase lost a collision-free start: return the start instead
+            start_result = _finish(
+                problem, starts[b], "the start", 0, guide_motions[b], backend, {"rounds": 0}, margin
+            )
+            if start_result.feasible or start_result.min_clearance > result.min_clearance:
+                result = dataclasses.replace(
+                    start_result,
+                    status=Status.MAX_ITERATIONS if start_result.feasible else result.status,
+                    message=f"the minimum-time phase ({raws[b]}) did not keep the start's clearance; returned the "
+                    f"untangled start, slower than the optimum: {start_result.message}",
+                    iterations=result.iterations,
+                )
         results.append(result)
     toc = time.perf_counter() - tic
     if not batched:

@@ -50,7 +50,6 @@ __all__ = [
 ]
 
 _FOOTPRINT = geometry.Footprint()  # the bodies drawn: the same AmigoBot defaults as the clearance model
-BODY_LENGTH, BODY_WIDTH, BEAM_WIDTH = _FOOTPRINT.body_length, _FOOTPRINT.body_width, _FOOTPRINT.beam_width  # m
 WHEEL_WIDTH = 0.025  # m, drawing only (the model's wheels are discs)
 FORMATS = ("png", "svg", "pdf")
 _LINE_SIZE, _PLAN_SIZE, _HEAT_SIZE = (6.4, 3.4), (6.4, 5.2), (6.4, 4.8)  # inches
@@ -163,11 +162,13 @@ def _rectangle(centre, e, length, width):
     return np.stack([centre + a * length / 2 * e + b * width / 2 * n for a, b in signs], -2)
 
 
-def _shapes(formation, pose, hitch, axle, heading):
-    """Outlines at one sample: beam (4, 2), bodies (n, 4, 2), wheels (n, 2, 4, 2) (B at −l1, C at +l1)."""
+def _shapes(formation, pose, hitch, axle, heading, footprint=_FOOTPRINT):
+    """Outlines at one sample: beam (4, 2), bodies (n, 4, 2), wheels (n, 2, 4, 2) (B at −l1, C at +l1), the
+    bodies and beam sized and placed by ``footprint`` (a :class:`~jaxbeam.Footprint`)."""
     e_beam = np.array([np.cos(pose[2]), np.sin(pose[2])])
-    beam = _rectangle(pose[:2], e_beam, float(formation.beam_length), BEAM_WIDTH)
-    bodies = _rectangle(axle, heading, BODY_LENGTH, BODY_WIDTH)
+    beam = _rectangle(pose[:2], e_beam, float(formation.beam_length), float(footprint.beam_width))
+    centre = axle + float(footprint.body_offset) * heading
+    bodies = _rectangle(centre, heading, float(footprint.body_length), float(footprint.body_width))
     left = np.stack([-heading[:, 1], heading[:, 0]], -1)
     l1, r = float(formation.half_track), float(formation.wheel_radius)
     centres = axle[:, None, :] + np.array([-l1, l1])[None, :, None] * left[:, None, :]
@@ -204,7 +205,9 @@ def _track_xy(track, samples=600):
 # --- figures ---------------------------------------------------------------------------------------------------
 
 
-def trajectory(formation, traj, *, track=None, snapshots: int = 5, ax=None, style=None, title=None):
+def trajectory(
+    formation, traj, *, track=None, snapshots: int = 5, corridor=None, footprint=None, ax=None, style=None, title=None
+):
     """The plan view: the track, the path of M, each robot's own path and formation snapshots to scale.
 
     Args:
@@ -212,7 +215,8 @@ def trajectory(formation, traj, *, track=None, snapshots: int = 5, ax=None, styl
         traj: a :class:`~jaxbeam.Trajectory` or :class:`~jaxbeam.Emulation` (pose (N, 3), beta_f (N, n)).
         track: optional :class:`~jaxbeam.Track`, drawn as a wide grey band.
         snapshots: formation poses drawn, evenly spaced in time from the first to the last sample (default 5;
-            0 draws none).
+            0 draws none). corridor: walls to draw (gid "wall"). footprint: the bodies' sizes and placement in
+            the snapshots (default :class:`~jaxbeam.Footprint`, AmigoBot).
         ax: axes to draw into (default: a new figure). style: rcParams dict or style name (default: none).
         title: default "Trajectory of M and the robots"; "" for none.
 
@@ -226,11 +230,14 @@ def trajectory(formation, traj, *, track=None, snapshots: int = 5, ax=None, styl
     """
     pose, beta = _poses(formation, traj, "trajectory")
     snapshots = _check_count("snapshots", snapshots, 0)
+    footprint = _check_space(corridor, footprint)
     with _style(style):
         fig, ax = _axes(ax, _PLAN_SIZE)
         if track is not None:
             xy = _track_xy(track)
             ax.plot(xy[:, 0], xy[:, 1], color="0.85", lw=6, solid_capstyle="butt", zorder=1, label="track")
+        if corridor is not None:
+            _walls(ax, corridor)
         ax.plot(pose[:, 0], pose[:, 1], color="k", lw=1.2, zorder=2, label="$M$", gid="path")
         if formation is not None:
             hitch, axle, heading = _robot_frames(formation, pose, beta)
@@ -239,7 +246,8 @@ def trajectory(formation, traj, *, track=None, snapshots: int = 5, ax=None, styl
                 ax.plot(axle[:, i, 0], axle[:, i, 1], color=f"C{i}", lw=1.0, zorder=2, label=label, gid="path")
             idx = np.unique(np.round(np.linspace(0, pose.shape[0] - 1, snapshots)).astype(int)) if snapshots else []
             for k in idx:
-                _Snapshot(ax, beta.shape[1]).pose(*_shapes(formation, pose[k], hitch[k], axle[k], heading[k]), hitch[k])
+                shapes = _shapes(formation, pose[k], hitch[k], axle[k], heading[k], footprint)
+                _Snapshot(ax, beta.shape[1]).pose(*shapes, hitch[k])
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(alpha=0.3)
         ax.legend(loc="best", fontsize="small")
@@ -271,8 +279,7 @@ def envelope(formation, traj, corridor, *, footprint=None, every: int = 1, ax=No
             polys[::every].reshape(-1, 4, 2), facecolors="0.8", edgecolors="none", zorder=1, gid="envelope"
         )
         ax.add_collection(swept)
-        for j, wall in enumerate(corridor.walls):
-            ax.plot(wall[:, 0], wall[:, 1], color="k", lw=1.6, zorder=3, gid="wall", label="walls" if j == 0 else None)
+        _walls(ax, corridor)
         pose = np.asarray(traj.pose)
         ax.plot(pose[:, 0], pose[:, 1], color="C0", lw=1.0, zorder=2, label="$M$")
         closest = Polygon(polys[k, body], closed=True, fill=False, edgecolor="C3", lw=1.4, zorder=4, gid="closest")
@@ -509,12 +516,26 @@ def optimisation_figures(traj, limits, out_dir, *, fmt="png", dpi=200, style=Non
     return paths
 
 
-def _emulator_scene(formation, emulation, *, track=None, width_px=960, dpi=100):
+def _walls(ax, corridor):
+    for j, wall in enumerate(corridor.walls):
+        ax.plot(wall[:, 0], wall[:, 1], color="k", lw=1.6, zorder=3, gid="wall", label="walls" if j == 0 else None)
+
+
+def _check_space(corridor, footprint):
+    if corridor is not None and not isinstance(corridor, geometry.Corridor):
+        raise ValueError(f"corridor={corridor!r:.60} must be a jaxbeam Corridor or None")
+    if footprint is not None and not isinstance(footprint, geometry.Footprint):
+        raise ValueError(f"footprint={footprint!r:.60} must be a jaxbeam Footprint or None")
+    return _FOOTPRINT if footprint is None else footprint
+
+
+def _emulator_scene(formation, emulation, *, track=None, corridor=None, footprint=None, width_px=960, dpi=100):
     """The animation's figure (``width_px`` wide at ``dpi``) and ``draw(k)``, posing it at sample k."""
+    footprint = _check_space(corridor, footprint)
     pose, beta = _poses(formation, emulation, "animate")
     t = _field(emulation, "t", "animate")
     hitch, axle, heading = _robot_frames(formation, pose, beta)
-    pad = float(np.max(np.abs(np.asarray(formation.attach)))) + BODY_LENGTH
+    pad = float(np.max(np.abs(np.asarray(formation.attach)))) + float(footprint.body_length)
     lo, hi = pose[:, :2].min(0) - pad, pose[:, :2].max(0) + pad
     aspect = float(np.clip((hi[1] - lo[1]) / (hi[0] - lo[0]), 0.5, 1.2))
     width = (width_px + 0.5) / dpi  # the half pixel keeps int(width · dpi) == width_px
@@ -523,6 +544,8 @@ def _emulator_scene(formation, emulation, *, track=None, width_px=960, dpi=100):
     if track is not None:
         xy = _track_xy(track, 400)
         ax.plot(xy[:, 0], xy[:, 1], color="0.85", lw=6, solid_capstyle="butt", zorder=1)
+    if corridor is not None:
+        _walls(ax, corridor)
     (trace,) = ax.plot([], [], color="tab:red", lw=1.2, zorder=2, label="trace of $M$")
     scene = _Snapshot(ax, beta.shape[1], alpha=0.55)
     stamp = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", family="monospace", gid="timestamp")
@@ -536,7 +559,7 @@ def _emulator_scene(formation, emulation, *, track=None, width_px=960, dpi=100):
     def draw(k):
         trace.set_data(pose[: k + 1, 0], pose[: k + 1, 1])
         stamp.set_text(f"t = {float(t[k]):.1f} s")
-        shapes = _shapes(formation, pose[k], hitch[k], axle[k], heading[k])
+        shapes = _shapes(formation, pose[k], hitch[k], axle[k], heading[k], footprint)
         return [trace, stamp, *scene.pose(*shapes, hitch[k])]
 
     return fig, draw
@@ -550,6 +573,8 @@ def animate(
     frames: int = 120,
     fps: int = 15,
     track=None,
+    corridor=None,
+    footprint=None,
     mp4: bool = True,
     width_px: int = 960,
 ):
@@ -561,7 +586,9 @@ def animate(
     Args:
         formation: the :class:`~jaxbeam.Formation`. emulation: a :class:`~jaxbeam.Emulation` (or Trajectory).
         out_path: the GIF's path. frames: frames, evenly spaced over the samples (default 120). fps: frames per
-            second (default 15). track: drawn under the formation (default none). mp4: also write
+            second (default 15). track: drawn under the formation (default none). corridor: walls to draw
+            (a :class:`~jaxbeam.Corridor`, gid "wall"). footprint: the bodies' sizes and placement (default
+            :class:`~jaxbeam.Footprint`, AmigoBot). mp4: also write
             ``out_path.with_suffix(".mp4")`` when ffmpeg is on PATH (default True). width_px: the width in
             pixels (default 960; the height follows the motion's extent).
 
@@ -570,7 +597,9 @@ def animate(
     """
     frames, fps = _check_count("frames", frames, 1), _check_count("fps", fps, 1)
     width_px = _check_count("width_px", width_px, 100)
-    fig, draw = _emulator_scene(formation, emulation, track=track, width_px=width_px)
+    fig, draw = _emulator_scene(
+        formation, emulation, track=track, corridor=corridor, footprint=footprint, width_px=width_px
+    )
     n_samples = _field(emulation, "pose", "animate").shape[0]
     idx = np.unique(np.round(np.linspace(0, n_samples - 1, frames)).astype(int))
     canvas = FigureCanvasAgg(fig)

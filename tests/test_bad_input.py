@@ -36,6 +36,12 @@ def _tracking(**kwargs):
     return tracking.fixed_time(F, TRACK, L, 1.0, **args)
 
 
+def _through(**kwargs):
+    args = {"formation": F, "corridor": jb.hallway(0.6), "start": (-1.7, 0, 0), "goal": (0, 1.7, np.pi / 2)}
+    args = {**args, "limits": jb.WheelLimits(10.0, 20.0), **kwargs}
+    return opt.through_corridor(**args)
+
+
 def _formation(**kwargs):
     return lambda: jb.Formation(**kwargs)
 
@@ -303,6 +309,23 @@ def _rows():
         ("footprint_polygons beta_f", lambda: jb.footprint_polygons(F, z3, z3), ValueError, r"beta_f \(3,\)"),
         ("clearance traj type", lambda: jb.clearance(F, object(), jb.hallway(1.0)), ValueError, "has no t"),
         ("clearance corridor type", lambda: jb.clearance(F, None, "walls"), ValueError, "must be a jaxbeam Corridor"),
+        ("corridor start shape", lambda: _through(start=(0, 0)), ValueError, r"start=\(0, 0\) is invalid"),
+        ("corridor goal NaN", lambda: _through(goal=(0, 1.7, NAN)), ValueError, "goal=.*finite pose"),
+        ("corridor start in a wall", lambda: _through(start=(-1.7, 0.2, 0)), ValueError, "start=.*0.02 m.*inside"),
+        ("corridor guide elsewhere", lambda: _through(guide=WAYPOINTS(LEG, 0.3)), ValueError, "guide starts at"),
+        ("corridor guide type", lambda: _through(guide="centreline"), ValueError, "guide=.*must be a jaxbeam Track"),
+        ("corridor type", lambda: _through(corridor=TRACK), ValueError, "corridor=.*must be a jaxbeam Corridor"),
+        ("corridor margin", lambda: _through(margin=-0.01), ValueError, "margin=-0.01"),
+        ("corridor beta_bound", lambda: _through(beta_bound=3.5), ValueError, "beta_bound=3.5"),
+        ("corridor backend", lambda: _through(backend="ipopt"), ValueError, "backend='ipopt'"),
+        ("corridor options", lambda: _through(options={"inner": 3}), ValueError, r"options=\['inner'\]"),
+        ("corridor batch casadi", lambda: _through(formation=BATCH), ValueError, "batch of 2.*backend='optax'"),
+        ("corridor no accel", lambda: _through(limits=jb.WheelLimits(10.0)), ValueError, "max_accel"),
+        ("corridor footprint", lambda: _through(footprint="amigobot"), ValueError, "footprint=.*Footprint"),
+        ("narrowest bracket", lambda: opt.narrowest_corridor(F, low=0.7, high=0.6), ValueError, "low=0.7"),
+        ("narrowest angle", lambda: opt.narrowest_corridor(F, angle=np.pi), ValueError, "angle="),
+        ("narrowest batch", lambda: opt.narrowest_corridor(BATCH), ValueError, "one jaxbeam Formation"),
+        ("narrowest leg", lambda: opt.narrowest_corridor(F, leg=1.0), ValueError, "leg=1 m is too short"),
     ]
 
 

@@ -148,6 +148,34 @@ def test_trajectory_draws_every_path_and_snapshots_to_scale(run):
     assert ax.get_xlabel() == "$x$ [m]" and ax.get_ylabel() == "$y$ [m]"
 
 
+def test_animation_and_plan_draw_the_walls_and_the_footprint_s_bodies(run):
+    """With corridor= and footprint=, the walls are drawn and every body is the footprint's polygon (sizes and
+    body_offset) at that sample: the same corners as jb.footprint_polygons."""
+    cor, fp = jb.corridor(run.track, 0.9), jb.Footprint(body_length=0.4, body_width=0.2, body_offset=0.05)
+    polys = np.asarray(jb.footprint_polygons(run.f, run.emu.pose, run.emu.beta_f, fp))
+    fig, draw = plot._emulator_scene(run.f, run.emu, corridor=cor, footprint=fp)
+    ax = fig.axes[0]
+    walls = _by_gid(ax.lines, "wall")
+    assert len(walls) == 2
+    np.testing.assert_allclose(np.column_stack(walls[1].get_data()), cor.walls[1])
+    draw(17)
+    bodies, (beam,) = _by_gid(ax.patches, "body"), _by_gid(ax.patches, "beam")
+    for i, body in enumerate(bodies):
+        _same_rectangle(body.get_xy()[:4], polys[17, i])
+    _same_rectangle(beam.get_xy()[:4], polys[17, -1])
+    fig, ax = plot.trajectory(run.f, run.emu, corridor=cor, footprint=fp, snapshots=2)
+    assert len(_by_gid(ax.lines, "wall")) == 2
+    _same_rectangle(_by_gid(ax.patches, "body")[2].get_xy()[:4], polys[-1, 0])
+    with pytest.raises(ValueError, match="corridor=.*Corridor"):
+        plot.trajectory(run.f, run.emu, corridor=[[0, 0], [1, 1]])
+
+
+def _same_rectangle(a, b):
+    """The same four corners, whatever the order they are listed in."""
+    key = np.lexsort(np.round(a, 9).T)
+    np.testing.assert_allclose(a[key], b[np.lexsort(np.round(b, 9).T)], atol=1e-9)
+
+
 def test_trajectory_of_three_robots_and_of_m_alone():
     f = jb.Formation(attach=[0.5, 0.0, -0.5])
     run = _fake(3)
