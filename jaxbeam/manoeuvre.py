@@ -19,8 +19,11 @@ It is solved in two phases from the time-optimal motion along a ``guide`` track 
    smooth), differentiating through the rollout. The clearance and β_f depend only on the path, not on its
    timing, so the result is then slowed uniformly onto the wheel limits: a feasible start.
 2. **Minimise T**: ``backend="casadi"`` hands the objective and every row, with their Jacobians from JAX
-   (forward mode), to IPOPT as hard constraints; ``backend="optax"`` minimises T in an augmented Lagrangian with
-   Adam, ``jax.vmap``-ed over a batch of formations.
+   (forward mode), to IPOPT as hard constraints — elastic ones (clearance ≥ z ≤ margin, |β_f| ≤ b·β_max with
+   b ≥ 1, the shortfalls penalised exactly), so that the start is strictly feasible whatever the untangling
+   reached; ``backend="optax"`` minimises T in an augmented Lagrangian with Adam, ``jax.vmap``-ed over a batch
+   of formations. Where the minimum-time phase loses the start's clearance, the start itself is returned
+   (``MAX_ITERATIONS``: collision-free, slower than the optimum).
 
 Every result is re-simulated at ``RECHECK``× finer steps: it is slowed uniformly if a wheel limit is exceeded
 between steps (exact: slowing by k divides rates by k and accelerations by k²), and, if the clearance dips more
@@ -49,11 +52,18 @@ from jaxbeam.formation import Formation
 from jaxbeam.geometry import Clearance, Corridor, Footprint, body_wall_distances, clearance, footprint_polygons
 from jaxbeam.integrators import RK4
 from jaxbeam.limits import TOLERANCE, TracedLimits, WheelLimits
-from jaxbeam.motion import Motion, PathMotion, SplineMotion
+from jaxbeam.motion import Motion, SplineMotion
 from jaxbeam.rollout import Trajectory, count, rollout_steps
 from jaxbeam.track import track_from_waypoints
 
-__all__ = ["CLEARANCE_TOLERANCE", "RECHECK", "CorridorResult", "NarrowestResult", "narrowest_corridor", "through_corridor"]
+__all__ = [
+    "CLEARANCE_TOLERANCE",
+    "RECHECK",
+    "CorridorResult",
+    "NarrowestResult",
+    "narrowest_corridor",
+    "through_corridor",
+]
 
 DEGREE = 4  # quartic: four pinned controls at each end give rest with zero acceleration and jerk
 RECHECK = 10
@@ -62,7 +72,8 @@ CLEARANCE_TOLERANCE = 1e-3
 """m: how far the clearance may dip below the margin between optimised steps on the dense re-check."""
 _BACKENDS = ("casadi", "optax")
 _COMMON = ("start_steps", "start_lr", "rounds")
-_OPTIONS = {"casadi": ("max_iter", "ipopt", *_COMMON), "optax": ("outer", "inner", "lr", *_COMMON)}
+_AL = ("outer", "inner", "lr")
+_OPTIONS = {"casadi": ("max_iter", "ipopt", *_AL, *_COMMON), "optax": (*_AL, *_COMMON)}
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -234,9 +245,8 @@ def _elastic(problem: _Problem, u_start):
 
 def _solve_casadi(problem: _Problem, x0, options):
     """IPOPT with every row hard, from the untangled start made strictly feasible by the elastic variables
-    (:func:`_elastic`): the barrier begins small (mu_init 1e-4) and the start is not pushed inside the bounds,
-    since a thousand rows near their bounds would otherwise drown the objective (measured: 35 iterations to
-    converge instead of none in 300)."""
+    (:func:`_elastic`), not pushed inside its bounds (a thousand rows near their bounds would otherwise drown the
+    objective in the barrier; measured: 23-41 iterations to converge instead of none in 300)."""
     x0 = np.asarray(x0, float)
     rows, beta, distance = (np.asarray(a) for a in _parts(problem, jnp.asarray(x0)))
     margin, scale = float(problem.margin), float(problem.scale)
@@ -248,7 +258,7 @@ def _solve_casadi(problem: _Problem, x0, options):
     ubg = np.concatenate([np.ones(n_rows), np.zeros(n_beta), np.full(n_beta + n_gap, np.inf)])
     lbx, ubx = np.full(y0.size, -np.inf), np.full(y0.size, np.inf)
     lbx[0], lbx[-1], ubx[-2], ubx[-1] = 1e-3 * x0[0], 1.0, margin, math.pi / float(problem.beta_bound)
-    ipopt = {"max_iter": int(options.get("max_iter", 200)), "mu_init": 1e-4}
+    ipopt = {"max_iter": int(options.get("max_iter", 200))}
     ipopt.update(bound_push=1e-6, bound_frac=1e-6, slack_bound_push=1e-6, slack_bound_frac=1e-6)
     ipopt.update(dict(options.get("ipopt", {})))
     stacked = _elastic(problem, float(x0[0]))
@@ -257,6 +267,33 @@ def _solve_casadi(problem: _Problem, x0, options):
 
 
 _parts = jax.jit(lambda problem, x: problem.parts(x))
+_CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+def _holds(problem: _Problem, x) -> bool:
+    """Whether x keeps every row at its optimised steps (the margin within the re-check's tolerance)."""
+    rows, beta, distance = (np.asarray(a) for a in _parts(problem, jnp.asarray(x)))
+    ok = np.all(np.isfinite(rows)) and np.max(np.abs(rows)) <= 1 + TOLERANCE and np.max(np.abs(beta)) <= 1 + TOLERANCE
+    return bool(ok and np.min(distance) >= float(problem.margin) - CLEARANCE_TOLERANCE)
+
+
+def _solve_casadi_recovering(problem: _Problem, x0, options):
+    """IPOPT from the untangled start; where it stops short of a solution that holds, the augmented Lagrangian
+    (``outer``, ``inner``, ``lr`` of ``options``) from the same start and IPOPT again from its answer, keeping
+    the first that converged and holds (else the augmented Lagrangian's if it holds, else IPOPT's last).
+    IPOPT's limited-memory Hessian on these nonsmooth rows converges from most settled starts (23-41
+    iterations) but not from all."""
+    x, raw, its = _solve_casadi(problem, x0, options)
+    if raw in _CONVERGED and _holds(problem, x):
+        return x, raw, its
+    x_al = np.asarray(_optax_solver(options)(problem, jnp.asarray(x0)))
+    x2, raw2, its2 = _solve_casadi(problem, x_al, options)
+    its += its2
+    if raw2 in _CONVERGED and _holds(problem, x2):
+        return x2, raw2, its
+    if _holds(problem, x_al):
+        return x_al, f"{raw2}; kept the augmented Lagrangian's answer", its
+    return x2, raw2, its
 
 
 @jax.jit
@@ -266,7 +303,9 @@ def _augmented_lagrangian(problem: _Problem, x0, outer, inner, lr):
 
     def parts(x):
         rows, beta, distance = problem.parts(x)
-        cons = jnp.concatenate([jnp.abs(rows) - 1, jnp.abs(beta) - 1, (problem.margin - distance.ravel()) / problem.scale])
+        cons = jnp.concatenate(
+            [jnp.abs(rows) - 1, jnp.abs(beta) - 1, (problem.margin - distance.ravel()) / problem.scale]
+        )
         return x[0] / u_start, cons
 
     def augmented(x, lam, rho):
@@ -468,11 +507,12 @@ def through_corridor(
         initial_motions: per formation, the motion the optimisation starts from (default the guide's).
         footprint: the bodies (default AmigoBot). margin: required clearance at every step, m (≥ 0).
         beta_bound: bound on every |β_f|, rad (default 80°). backend: ``"casadi"`` or ``"optax"``.
-        spans: B-spline spans of the motion (≥ 2; ``spans − 4`` free control poses). n_steps: RK4 steps of the
+        spans: B-spline spans of the motion (≥ 5; ``spans − 4`` free control poses). n_steps: RK4 steps of the
             optimised rollout (the re-check takes ``RECHECK``× more). options: ``start_steps`` (Adam steps of the
             untangling phase at most, 3000), ``start_lr`` (0.01), ``rounds`` (re-solves when the clearance dips
-            between steps, 2); casadi ``max_iter`` (200), ``ipopt`` (IPOPT options); optax ``outer`` (10),
-            ``inner`` (150), ``lr`` (0.002).
+            between steps, 2); casadi ``max_iter`` (200), ``ipopt`` (IPOPT options); ``outer`` (10), ``inner``
+            (150), ``lr`` (0.002) of the augmented Lagrangian (optax's solver; casadi's recovery where IPOPT stops
+            short of a solution that holds).
 
     Returns:
         A :class:`CorridorResult`.
@@ -520,15 +560,13 @@ def through_corridor(
         iterations = iterations * len(problems)
         x = [x[b] for b in range(len(problems))] if batched else [x]
     else:
-        x, raw, its = _solve_casadi(problems[0], np.asarray(x), options)
+        x, raw, its = _solve_casadi_recovering(problems[0], np.asarray(x), options)
         x, raws, iterations = [x], [raw], [its]
     results = []
     for b, problem in enumerate(problems):
         result = _finish(problem, x[b], raws[b], iterations[b], guide_motions[b], backend, options, margin)
         if not result.feasible:  # the minimum-time phase lost a collision-free start: return the start instead
-            start_result = _finish(
-                problem, starts[b], "the start", 0, guide_motions[b], backend, {"rounds": 0}, margin
-            )
+            start_result = _finish(problem, starts[b], "the start", 0, guide_motions[b], backend, {"rounds": 0}, margin)
             if start_result.feasible or start_result.min_clearance > result.min_clearance:
                 result = dataclasses.replace(
                     start_result,
@@ -585,7 +623,9 @@ def _finish(problem: _Problem, x, raw, iterations, guide_motion, backend, option
     )
     guide_c = clearance(problem.formation, guide_traj, problem.corridor, problem.footprint)
     duration = float(problem.t_ref * x[0])
-    status, message = _outcome(problem, raw, duration, c, violation, max_beta, guide_motion.duration, float(guide_c.min))
+    status, message = _outcome(
+        problem, raw, duration, c, violation, max_beta, guide_motion.duration, float(guide_c.min)
+    )
     return CorridorResult(
         duration=duration,
         status=status,
@@ -707,10 +747,11 @@ def hallway_manoeuvre(formation: Formation, footprint: Footprint, angle: float, 
     polygons = np.asarray(footprint_polygons(formation, np.zeros(3), np.zeros(formation.n_robots), footprint))
     reach = float(np.max(np.abs(polygons[..., 0])))  # how far the bodies reach along the beam from M
     into = leg - reach - 0.1
-    if into <= radius / math.tan((math.pi - angle) / 2) + 0.05:
+    fillet = radius / math.tan((math.pi - angle) / 2) + 0.05  # how far the filleted corner reaches into each leg
+    if into <= fillet:
         raise ValueError(
             f"leg={leg:g} m is too short for this formation (it reaches {reach:.2f} m from M and the corner of "
-            f"radius {radius:g} m needs room): give leg >= {reach + 0.2 + radius * 2:.2f} m"
+            f"radius {radius:g} m takes {fillet:.2f} m of each leg): give leg > {reach + 0.1 + fillet:.2f} m"
         )
     d = np.array([math.cos(angle), math.sin(angle)])
     start = np.array([-into, 0.0, 0.0])
@@ -740,9 +781,11 @@ def narrowest_corridor(
             progress(len(history), total)
         return res
 
-    lower = max(b for b in bounds.values() if not math.isnan(b)) if any(
-        not math.isnan(b) for b in bounds.values()
-    ) else math.nan
+    lower = (
+        max(b for b in bounds.values() if not math.isnan(b))
+        if any(not math.isnan(b) for b in bounds.values())
+        else math.nan
+    )
     best = attempt(high, None)
     if not best.feasible:
         return NarrowestResult(

@@ -47,9 +47,9 @@ from jaxbeam._time_scaling import (
 )
 from jaxbeam.formation import Formation
 from jaxbeam.geometry import Corridor, Footprint, hallway
+from jaxbeam.limits import TOLERANCE, WheelLimits
 from jaxbeam.manoeuvre import CorridorResult, NarrowestResult
 from jaxbeam.motion import PathMotion
-from jaxbeam.limits import TOLERANCE, WheelLimits
 from jaxbeam.path import PathTable, path_table
 from jaxbeam.profile import Profile
 from jaxbeam.track import Track, track_from_waypoints
@@ -610,12 +610,15 @@ def through_corridor(
         raise ValueError(f"guide={guide!r:.60} must be a jaxbeam Track from start to goal (or None)")
     for name, pose, end in (("start", start, 0.0), ("goal", goal, float(guide.length))):
         at = np.asarray(guide.position(jnp.asarray(end)), float)
-        if np.linalg.norm(at - pose[:2]) > 0.05:
+        gap = float(np.linalg.norm(at - pose[:2]))
+        if gap > 0.05:
             raise ValueError(
-                f"guide {'starts' if end == 0 else 'ends'} at {at.round(3).tolist()}, {np.linalg.norm(at - pose[:2]):.3f} m "
+                f"guide {'starts' if end == 0 else 'ends'} at {at.round(3).tolist()}, {gap:.3f} m "
                 f"from {name}={pose.tolist()}: give a guide track from start to goal (within 0.05 m)"
             )
-    manoeuvre.validate(formation, corridor, start, goal, limits, footprint, margin, beta_bound, backend, dict(options or {}))
+    manoeuvre.validate(
+        formation, corridor, start, goal, limits, footprint, margin, beta_bound, backend, dict(options or {})
+    )
     return manoeuvre.through_corridor(
         formation,
         corridor,

@@ -318,7 +318,7 @@ def _rows():
         ("corridor margin", lambda: _through(margin=-0.01), ValueError, "margin=-0.01"),
         ("corridor beta_bound", lambda: _through(beta_bound=3.5), ValueError, "beta_bound=3.5"),
         ("corridor backend", lambda: _through(backend="ipopt"), ValueError, "backend='ipopt'"),
-        ("corridor options", lambda: _through(options={"inner": 3}), ValueError, r"options=\['inner'\]"),
+        ("corridor options", lambda: _through(options={"steps": 3}), ValueError, r"options=\['steps'\]"),
         ("corridor batch casadi", lambda: _through(formation=BATCH), ValueError, "batch of 2.*backend='optax'"),
         ("corridor no accel", lambda: _through(limits=jb.WheelLimits(10.0)), ValueError, "max_accel"),
         ("corridor footprint", lambda: _through(footprint="amigobot"), ValueError, "footprint=.*Footprint"),

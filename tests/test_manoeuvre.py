@@ -4,6 +4,8 @@ its best clearance, never converged; the optax backend batches formations; the b
 and its rigid bounds. (Bad input: tests/test_bad_input.py.)"""
 
 import math
+import pathlib
+import re
 
 import jax
 import jax.numpy as jnp
@@ -23,9 +25,14 @@ SMALL = {"n_steps": 80, "spans": 14}  # one shape for every solve here: the prog
 
 @pytest.fixture(scope="module")
 def narrow():
-    """The default formation through a 0.55 m right-angled hallway (centreline-following collides there)."""
-    cor = jb.hallway(0.55, leg=2.5)
-    return cor, jb.optimize.through_corridor(F, cor, START, GOAL, LIMITS, footprint=FP, **SMALL)
+    """The README's manoeuvre block, run as written: the default formation through a 0.55 m right-angled hallway
+    (centreline-following collides there), on the shapes of ``SMALL``."""
+    readme = (pathlib.Path(__file__).parent.parent / "README.md").read_text()
+    code = re.search(r"### The fastest collision-free way round the corner\n\n.*?```python\n(.*?)```", readme, re.S)
+    namespace = {}
+    exec(compile(code.group(1), "README.md", "exec"), namespace)  # noqa: S102 - the documented example
+    assert namespace["traj"].t.shape == (10 * SMALL["n_steps"] + 1,)
+    return namespace["hall"], namespace["res"]
 
 
 def test_the_manoeuvre_keeps_margin_and_limits_at_finer_steps_where_the_centreline_collides(narrow):
@@ -53,8 +60,14 @@ def test_an_impassable_hallway_is_infeasible_with_its_best_clearance(narrow):
     cor = jb.hallway(0.36, leg=2.5)
     _, passable = narrow
     res = jb.optimize.through_corridor(
-        F, cor, START, GOAL, LIMITS, footprint=jb.Footprint(body_length=0.2, body_width=0.15), **SMALL,
-        options={"start_steps": 200, "max_iter": 15, "rounds": 0},
+        F,
+        cor,
+        START,
+        GOAL,
+        LIMITS,
+        footprint=jb.Footprint(body_length=0.2, body_width=0.15),
+        **SMALL,
+        options={"start_steps": 200, "max_iter": 15, "rounds": 0, "outer": 1, "inner": 10},
     )
     assert res.status is Status.INFEASIBLE and not res.success and not res.feasible
     assert res.min_clearance < 0.02 - 1e-3
@@ -108,7 +121,9 @@ def test_narrowest_corridor_bisects_to_the_threshold_and_warm_starts_from_the_la
         if width >= 0.5123:
             narrowest_passable = width
     assert [h[0] for h in res.history] == [w for w, _ in calls]
-    blocked = manoeuvre.narrowest_corridor(F, lambda w, i: _Stub(w, 0.9, i), bounds=bounds, low=0.38, high=0.8, tol=0.01)
+    blocked = manoeuvre.narrowest_corridor(
+        F, lambda w, i: _Stub(w, 0.9, i), bounds=bounds, low=0.38, high=0.8, tol=0.01
+    )
     assert blocked.status is Status.INFEASIBLE and math.isnan(blocked.width) and "raise high" in blocked.message
 
 
