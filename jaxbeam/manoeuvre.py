@@ -83,8 +83,10 @@ class CorridorResult:
     stacked pytrees.
 
     Attributes:
-        duration: T, s. status: ``CONVERGED``, ``MAX_ITERATIONS`` (feasible, maybe not the fastest),
-            ``INFEASIBLE`` (the best motion found still collides or breaks the β_f bound) or ``FAILED``.
+        duration: T, s. status: ``CONVERGED`` (IPOPT converged, or optax's fixed budget of augmented-Lagrangian
+            steps ended, at a motion that holds on the dense re-check), ``MAX_ITERATIONS`` (holds, maybe not the
+            fastest), ``INFEASIBLE`` (the best motion found still collides or breaks the β_f bound),
+            ``LIMITS_VIOLATED`` or ``FAILED``.
         message: a plain sentence saying what happened and what to do.
         motion: the :class:`~jaxbeam.motion.SplineMotion` to pass to :func:`jaxbeam.rollout`.
         trajectory: its rollout at the optimised ``n_steps`` (a :class:`~jaxbeam.rollout.Trajectory`).
@@ -280,7 +282,7 @@ def _holds(problem: _Problem, x) -> bool:
 def _solve_casadi_recovering(problem: _Problem, x0, options):
     """IPOPT from the untangled start; where it stops short of a solution that holds, the augmented Lagrangian
     (``outer``, ``inner``, ``lr`` of ``options``) from the same start and IPOPT again from its answer, keeping
-    the first that converged and holds (else the augmented Lagrangian's if it holds, else IPOPT's last).
+    the first that converged and holds (else the fastest of the three answers that holds, else IPOPT's last).
     IPOPT's limited-memory Hessian on these nonsmooth rows converges from most settled starts (23-41
     iterations) but not from all."""
     x, raw, its = _solve_casadi(problem, x0, options)
@@ -288,11 +290,14 @@ def _solve_casadi_recovering(problem: _Problem, x0, options):
         return x, raw, its
     x_al = np.asarray(_optax_solver(options)(problem, jnp.asarray(x0)))
     x2, raw2, its2 = _solve_casadi(problem, x_al, options)
-    its += its2
+    its += its2 + int(options.get("outer", 10)) * int(options.get("inner", 150))
     if raw2 in _CONVERGED and _holds(problem, x2):
         return x2, raw2, its
-    if _holds(problem, x_al):
-        return x_al, f"{raw2}; kept the augmented Lagrangian's answer", its
+    holding = [(y[0], y, r) for y, r in ((x, raw), (x2, raw2), (x_al, f"{raw2}; the augmented Lagrangian's answer"))]
+    holding = [(t, y, r) for t, y, r in holding if np.isfinite(t) and _holds(problem, y)]
+    if holding:
+        _, y, r = min(holding, key=lambda item: item[0])  # the fastest that holds
+        return y, r, its
     return x2, raw2, its
 
 
@@ -424,6 +429,14 @@ def _formations(formation) -> list[Formation]:
     return [jax.tree.map(lambda a, i=i: a[i], formation) for i in range(shape[0])]
 
 
+def check_counts(spans, n_steps) -> tuple[int, int]:
+    """``spans`` (≥ 5: at least one free control pose) and ``n_steps`` (≥ 1) as whole numbers."""
+    spans, n_steps = count("spans", spans), count("n_steps", n_steps)
+    if spans < 2 * DEGREE - 3:
+        raise ValueError(f"spans={spans} is too few; give spans >= {2 * DEGREE - 3} (spans - 4 free control poses)")
+    return spans, n_steps
+
+
 def validate(formation, corridor, start, goal, limits, footprint, margin, beta_bound, backend, options):
     """Argument checks of :func:`through_corridor`; returns ``(formations, start, goal, footprint, margin,
     beta_bound)``."""
@@ -454,18 +467,27 @@ def validate(formation, corridor, start, goal, limits, footprint, margin, beta_b
         raise ValueError(f"beta_bound={beta_bound!r} is invalid; give the bound on |β_f| in rad, below pi")
     if backend not in _BACKENDS:
         raise ValueError(f"backend={backend!r} is unknown; choose one of {_BACKENDS}")
+    if not isinstance(options, dict):
+        raise ValueError(f"options={_checks.describe(options)} must be a dict of {backend} options or None")
     unknown = sorted(set(options) - set(_OPTIONS[backend]))
     if unknown:
         raise ValueError(
             f"options={unknown} are not {backend} options of through_corridor; choose from {list(_OPTIONS[backend])}"
         )
+    for key, value in options.items():
+        if key == "ipopt" and not isinstance(value, dict):
+            raise ValueError(f"options['ipopt']={_checks.describe(value)} must be a dict of IPOPT options")
+        if key in ("start_lr", "lr"):
+            _checks.positive(f"options['{key}']", value, "a step size > 0")
+        elif key != "ipopt" and (isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0):
+            raise ValueError(f"options['{key}']={value!r} is invalid; give a whole number >= 0")
     for name, pose in (("start", start), ("goal", goal)):
         for f in formations:
             at_rest = float(_rest_clearance(f, pose, corridor, footprint))
             if at_rest < margin:
                 raise ValueError(
                     f"{name}={pose.tolist()} leaves the bodies {at_rest:.3f} m from the walls (robots along the beam), "
-                    f"less than margin={margin:g} m: move the {name} pose further inside the corridor"
+                    f"less than margin={margin:g} m: move the {name} pose away from the walls"
                 )
     return formations, start, goal, footprint, margin, beta_bound
 
@@ -517,13 +539,12 @@ def through_corridor(
     Returns:
         A :class:`CorridorResult`.
     """
-    options = dict(options or {})
+    options = {} if options is None else options
     formations, start, goal, footprint, margin, beta_bound = validate(
         formation, corridor, start, goal, limits, footprint, margin, beta_bound, backend, options
     )
-    spans, n_steps = count("spans", spans), count("n_steps", n_steps)
-    if spans < 2 * DEGREE - 3:
-        raise ValueError(f"spans={spans} is too few; give spans >= {2 * DEGREE - 3} (spans - 4 free control poses)")
+    options = dict(options)
+    spans, n_steps = check_counts(spans, n_steps)
     initial_motions = guide_motions if initial_motions is None else initial_motions
     tic = time.perf_counter()
     dtype = jnp.result_type(float)
@@ -567,12 +588,14 @@ def through_corridor(
         result = _finish(problem, x[b], raws[b], iterations[b], guide_motions[b], backend, options, margin)
         if not result.feasible:  # the minimum-time phase lost a collision-free start: return the start instead
             start_result = _finish(problem, starts[b], "the start", 0, guide_motions[b], backend, {"rounds": 0}, margin)
-            if start_result.feasible or start_result.min_clearance > result.min_clearance:
+            better = start_result.min_clearance > result.min_clearance or not np.isfinite(result.min_clearance)
+            if start_result.feasible or better:
                 result = dataclasses.replace(
                     start_result,
                     status=Status.MAX_ITERATIONS if start_result.feasible else result.status,
-                    message=f"the minimum-time phase ({raws[b]}) did not keep the start's clearance; returned the "
-                    f"untangled start, slower than the optimum: {start_result.message}",
+                    message=f"the minimum-time phase ({raws[b]}) ended at a motion that does not hold; returned the "
+                    f"untangled start, {'feasible but ' if start_result.feasible else ''}slower than the optimum: "
+                    f"{start_result.message}",
                     iterations=result.iterations,
                 )
         results.append(result)
@@ -596,19 +619,23 @@ def _optax_solver(options):
 def _finish(problem: _Problem, x, raw, iterations, guide_motion, backend, options, margin) -> CorridorResult:
     """Dense re-check, re-solves with a raised margin where the clearance dips between steps, status."""
     rounds = int(options.get("rounds", 2))
-    x, fine, c, violation = _recheck(problem, x)
+    best = (x, raw, *_recheck(problem, x))  # (x, raw, x re-timed, fine trajectory, clearance, violation)
     raised = problem
     for _ in range(rounds):
-        dip = margin - float(c.min)
-        if not (dip > CLEARANCE_TOLERANCE and float(c.min) > margin - 10 * problem.scale):
+        dip = margin - float(best[4].min)
+        if not (dip > CLEARANCE_TOLERANCE and float(best[4].min) > margin - 10 * problem.scale):
             break  # clear on the dense grid, or so far off that the start, not the step, is the problem
         raised = dataclasses.replace(raised, margin=raised.margin + dip + CLEARANCE_TOLERANCE / 2)
         if backend == "casadi":
-            x, raw, its = _solve_casadi(raised, np.asarray(x), options)
+            x, raw, its = _solve_casadi(raised, np.asarray(best[2]), options)
         else:
-            x, its = np.asarray(_optax_solver(options)(raised, jnp.asarray(x))), iterations
+            x = np.asarray(_optax_solver(options)(raised, jnp.asarray(best[2])))
+            its = int(options.get("outer", 10)) * int(options.get("inner", 150))
         iterations += its
-        x, fine, c, violation = _recheck(problem, x)
+        candidate = (x, raw, *_recheck(problem, x))
+        if float(candidate[4].min) > float(best[4].min):  # a re-solve that dips deeper is not kept
+            best = candidate
+    _, raw, x, fine, c, violation = best
     x = jnp.asarray(x)
     traj = problem.rollout(x)
     max_beta = float(jnp.max(jnp.abs(fine.beta_f)))
@@ -657,7 +684,7 @@ def _outcome(problem, raw, duration, c, violation, max_beta, guide_duration, gui
         + f" (clearance {guide_clearance:+.3f} m)"
     )
     margin, bound = float(problem.margin), float(problem.beta_bound)
-    if not (np.isfinite(duration) and np.isfinite(float(c.min)) and np.isfinite(violation)):
+    if not (np.isfinite(duration) and duration > 0 and np.isfinite(float(c.min)) and np.isfinite(violation)):
         return Status.FAILED, f"the solve produced non-finite values ({raw}); check the limits, poses and corridor"
     if float(c.min) < margin - CLEARANCE_TOLERANCE:
         return Status.INFEASIBLE, (
@@ -669,9 +696,16 @@ def _outcome(problem, raw, duration, c, violation, max_beta, guide_duration, gui
             f"no motion found within the junction-angle bound: |β_f| reaches {math.degrees(max_beta):.1f}° > "
             f"{math.degrees(bound):.1f}°; widen the corridor or raise beta_bound ({guide})"
         )
+    if violation > TOLERANCE:
+        return Status.LIMITS_VIOLATED, (
+            f"the motion exceeds a wheel limit by {100 * violation:.2f}% between steps even after slowing it: raise "
+            f"n_steps ({guide})"
+        )
     summary = f"T = {duration:.3f} s, min clearance {float(c.min):.4f} m {where} (margin {margin:g} m); {guide}"
-    if raw in ("optax", "Solve_Succeeded", "Solved_To_Acceptable_Level"):
+    if raw in ("optax", *_CONVERGED):
         return Status.CONVERGED, f"collision-free within the limits: {summary}"
+    if raw == "the start":
+        return Status.MAX_ITERATIONS, f"collision-free within the limits, not minimised: {summary}"
     return Status.MAX_ITERATIONS, (
         f"IPOPT stopped ({raw}) at a collision-free motion within the limits that may not be the fastest: "
         f"{summary}; raise options['max_iter']"

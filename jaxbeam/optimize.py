@@ -547,18 +547,21 @@ def _guide_motions(formation, guide: Track, limits: WheelLimits) -> list[PathMot
 
 def _default_guide(start, goal) -> Track:
     """From ``start`` along its heading to where that line meets the line into ``goal`` along its heading, then
-    to ``goal``, the vertex filleted (radius 40% of the shorter leg, at most 0.5 m); a straight line when the
-    headings do not meet ahead."""
+    to ``goal``, the vertex filleted (its tangent legs 40% of the shorter leg, radius at most 0.5 m); a straight
+    line when the headings do not meet ahead or turn by more than 135°."""
     p0, p1 = np.asarray(start[:2], float), np.asarray(goal[:2], float)
     d0 = np.array([np.cos(start[2]), np.sin(start[2])])
     d1 = np.array([np.cos(goal[2]), np.sin(goal[2])])
     cross = d0[0] * d1[1] - d0[1] * d1[0]
     if abs(cross) > 1e-6:
         a, b = np.linalg.solve(np.stack([d0, -d1], 1), p1 - p0)  # p0 + a d0 = p1 + b d1
-        if a > 0 and b < 0:
+        turn = abs(np.arctan2(cross, d0 @ d1))
+        if a > 0 and b < 0 and turn < 0.75 * np.pi:
             corner = p0 + a * d0
-            radius = min(0.5, 0.4 * min(a, -b))
-            return track_from_waypoints([p0, corner, p1], radius)
+            radius = 0.4 * min(a, -b) / np.tan(turn / 2)  # its tangent legs take 40% of the shorter leg
+            return track_from_waypoints([p0, corner, p1], min(0.5, radius))
+    if np.linalg.norm(p1 - p0) < 1e-6:
+        raise ValueError(f"start={start.tolist()} and goal={goal.tolist()} share a position: give a guide= track")
     return track_from_waypoints([p0, p1], 1.0)
 
 
@@ -616,9 +619,9 @@ def through_corridor(
                 f"guide {'starts' if end == 0 else 'ends'} at {at.round(3).tolist()}, {gap:.3f} m "
                 f"from {name}={pose.tolist()}: give a guide track from start to goal (within 0.05 m)"
             )
-    manoeuvre.validate(
-        formation, corridor, start, goal, limits, footprint, margin, beta_bound, backend, dict(options or {})
-    )
+    options = {} if options is None else options
+    manoeuvre.validate(formation, corridor, start, goal, limits, footprint, margin, beta_bound, backend, options)
+    manoeuvre.check_counts(spans, n_steps)
     return manoeuvre.through_corridor(
         formation,
         corridor,
@@ -662,8 +665,9 @@ def narrowest_corridor(
     Args:
         formation: one formation. footprint: the bodies (default AmigoBot). angle: the turn, rad, in (0, π).
         limits: wheel limits (default ``WheelLimits(10, 20)``: AmigoBot 0.5 m/s over r = 0.05 m, 20 rad/s²).
-        margin: required clearance, m. low, high: the bracket, m (``low`` default the rigid parts' lower bound,
-            taken as not passable; ``high`` is solved first and must be passable). tol: bracket width to stop, m.
+        margin: required clearance, m. low, high: the bracket, m (``low`` default the rigid parts' lower bound;
+            ``low`` is taken as not passable without solving it, ``high`` is solved first and must be passable).
+            tol: bracket width to stop, m.
         leg: each leg's length beyond the corner, m. radius: the guide's corner radius, m. backend, spans,
         n_steps, options: of each :func:`through_corridor` solve. progress: ``progress(done, total)`` per solve.
 
@@ -687,10 +691,20 @@ def narrowest_corridor(
     report = _check_progress(progress)
     bounds = manoeuvre.rigid_bounds(formation, footprint, angle)
     known = [b for b in bounds.values() if not np.isnan(b)]
-    low = (max(known) if known else 0.5 * high) if low is None else positive("low", low, "the narrowest width to try")
+    if low is None:
+        low = max(known) if known else 0.5 * high
+        if not low < high:
+            raise ValueError(
+                f"high={high:g} m is below what the rigid parts alone need ({low:.3f} m, the default low): raise high"
+            )
+    low = positive("low", low, "the narrowest width to try")
     if not low < high:
         raise ValueError(f"low={low:g} m must be below high={high:g} m (the bracket of the bisection)")
+    manoeuvre.check_counts(spans, n_steps)
     start, goal, guide = manoeuvre.hallway_manoeuvre(formation, footprint, angle, leg, radius)
+    options = {} if options is None else options
+    corridor_ = hallway(high, leg=leg, angle=angle)
+    manoeuvre.validate(formation, corridor_, start, goal, limits, footprint, margin, np.deg2rad(80.0), backend, options)
     guide_motions = _guide_motions(formation, guide, limits)
 
     def solve(width, initial):

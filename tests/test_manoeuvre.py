@@ -82,16 +82,15 @@ def test_optax_batches_formations_and_each_result_is_what_it_claims():
     res = jb.optimize.through_corridor(batch, cor, START, GOAL, LIMITS, backend="optax", options=opts, **SMALL)
     assert len(res.status) == 2 and res.duration.shape == (2,) and res.min_clearance.shape == (2,)
     assert res.trajectory.pose.shape == (2, SMALL["n_steps"] + 1, 3)
+    assert np.all(res.feasible), res.message  # a 0.62 m hallway is passable for both
     for b, f in enumerate((F, jb.Formation(hitch_offset=0.12))):
         motion = jax.tree.map(lambda a, b=b: a[b], res.motion)
         traj = jb.rollout(f, motion, dt=float(res.duration[b]) / (10 * SMALL["n_steps"]))
         c = float(jb.clearance(f, traj, cor, FP).min)
-        assert c == pytest.approx(float(res.min_clearance[b]), abs=1e-6)
-        if res.status[b] is Status.CONVERGED:  # converged means it holds on the user's re-simulation
-            assert c >= 0.02 - 1e-3
-            assert float(jnp.max(jnp.abs(traj.wheel_rates))) <= 1.01 * LIMITS.max_rate
-        else:
-            assert res.status[b] is Status.INFEASIBLE and c < 0.02 - 1e-3
+        assert c == pytest.approx(float(res.min_clearance[b]), abs=1e-6)  # what it reports is what it is
+        assert c >= 0.02 - 1e-3
+        assert float(jnp.max(jnp.abs(traj.wheel_rates))) <= 1.01 * LIMITS.max_rate
+        assert float(jnp.max(jnp.abs(traj.wheel_accel))) <= 1.01 * LIMITS.max_accel
 
 
 class _Stub:
