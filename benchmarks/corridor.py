@@ -78,6 +78,7 @@ def hallway_figure(path, width=0.55):
         title=f"optimised, T = {res.duration:.2f} s: min clearance {1000 * res.min_clearance:.0f} mm",
     )
     for ax in axes:
+        ax.set_aspect("equal", adjustable="box")  # fixed limits, equal scale
         ax.set_xlim(-2.6, 0.7)
         ax.set_ylim(-0.7, 2.6)
     fig.suptitle(f"Default formation, AmigoBot bodies, a {width:g} m hallway ({res.status})")
