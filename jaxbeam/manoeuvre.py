@@ -592,7 +592,7 @@ def through_corridor(
             if start_result.feasible or better:
                 result = dataclasses.replace(
                     start_result,
-                    status=Status.MAX_ITERATIONS if start_result.feasible else result.status,
+                    status=Status.MAX_ITERATIONS if start_result.feasible else start_result.status,
                     message=f"the minimum-time phase ({raws[b]}) ended at a motion that does not hold; returned the "
                     f"untangled start, {'feasible but ' if start_result.feasible else ''}slower than the optimum: "
                     f"{start_result.message}",
