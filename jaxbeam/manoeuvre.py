@@ -46,6 +46,7 @@ import numpy as np
 import optax
 
 from jaxbeam import _casadi_jax, _checks, _spline
+from jaxbeam._augmented_lagrangian import minimise
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam._status import Status
 from jaxbeam.formation import Formation
@@ -302,7 +303,7 @@ def _solve_casadi_recovering(problem: _Problem, x0, options):
 
 
 @jax.jit
-def _augmented_lagrangian(problem: _Problem, x0, outer, inner, lr):
+def _minimum_time(problem: _Problem, x0, outer, inner, lr):
     """Minimum T in an augmented Lagrangian: ``outer`` multiplier updates, each after ``inner`` Adam steps."""
     u_start = x0[0]
 
@@ -313,30 +314,10 @@ def _augmented_lagrangian(problem: _Problem, x0, outer, inner, lr):
         )
         return x[0] / u_start, cons
 
-    def augmented(x, lam, rho):
-        obj, cons = parts(x)
-        return obj + jnp.sum(jnp.maximum(0.0, lam + rho * cons) ** 2 - lam**2) / (2 * rho)
-
-    grad = jax.grad(augmented)
     # the duration's variable u moves on its own scale (a fraction of the start), the control poses in metres
     step_scale = jnp.concatenate([u_start[None], jnp.ones_like(x0[1:])])
     opt = optax.adam(lr)
-
-    def outer_step(_, state):
-        x, lam, rho = state
-
-        def inner_step(_, inner_state):
-            x, opt_state = inner_state
-            updates, opt_state = opt.update(grad(x, lam, rho), opt_state, x)
-            return x + updates * step_scale, opt_state
-
-        x, _ = jax.lax.fori_loop(0, inner, inner_step, (x, opt.init(x)))
-        _, cons = parts(x)
-        return x, jnp.maximum(0.0, lam + rho * cons), jnp.minimum(rho * 2.0, 1e4)
-
-    lam0 = jnp.zeros_like(parts(x0)[1])
-    x, _, _ = jax.lax.fori_loop(0, outer, outer_step, (x0, lam0, jnp.asarray(10.0, x0.dtype)))
-    return x
+    return minimise(parts, x0, outer, inner, opt, growth=2.0, rho_max=1e4, step_scale=step_scale)
 
 
 def _fit(motion: Motion, start, goal, spans: int, n_samples: int) -> np.ndarray:
@@ -610,7 +591,7 @@ def _optax_solver(options):
     lr = float(options.get("lr", 0.002))
 
     def solve(problem, x):
-        x = _augmented_lagrangian(problem, x, outer, inner, lr)
+        x = _minimum_time(problem, x, outer, inner, lr)
         return _retime(problem, x)
 
     return solve

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxbeam import _casadi_jax, _spline
+from jaxbeam import _augmented_lagrangian, _casadi_jax, _spline
 from jaxbeam._checks import describe, positive
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam._status import Status
@@ -125,28 +125,8 @@ def _solve_optax(problem, free0, outer, inner, lr):
         err, rows = problem.parts(free)
         return err, jnp.abs(rows) - 1
 
-    def augmented(free, lam, rho):
-        err, rows = parts(free)
-        return err + jnp.sum(jnp.maximum(0.0, lam + rho * rows) ** 2 - lam**2) / (2 * rho)
-
-    grad = jax.grad(augmented)
     opt = optax.adam(lr * scale)
-
-    def outer_step(_, state):
-        free, lam, rho = state
-
-        def inner_step(_, inner_state):
-            free, opt_state = inner_state
-            updates, opt_state = opt.update(grad(free, lam, rho), opt_state, free)
-            return optax.apply_updates(free, updates), opt_state
-
-        free, _ = jax.lax.fori_loop(0, inner, inner_step, (free, opt.init(free)))
-        _, rows = parts(free)
-        return free, jnp.maximum(0.0, lam + rho * rows), jnp.minimum(rho * 3.0, 1e6)
-
-    lam0 = jnp.zeros_like(parts(free0)[1])
-    free, _, _ = jax.lax.fori_loop(0, outer, outer_step, (free0, lam0, jnp.asarray(10.0, free0.dtype)))
-    return free
+    return _augmented_lagrangian.minimise(parts, free0, outer, inner, opt, growth=3.0, rho_max=1e6)
 
 
 def _solve_casadi(problem, free0, options):
