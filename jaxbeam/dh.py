@@ -25,6 +25,7 @@ __all__ = [
     "apply",
     "as_matrix",
     "axle_frame",
+    "axle_poses",
     "beam_frame",
     "compose",
     "contact_points",
@@ -117,6 +118,26 @@ def hitch_frame(beta_f, attach) -> Transform:
 def axle_frame(hitch_offset) -> Transform:
     """T_Hi-Ai, eq 4: the axle centre A_i lies l3 = ``hitch_offset`` behind the hitch H_i."""
     return ((1.0, 0.0, 0.0, -hitch_offset), (0.0, 1.0, 0.0, 0.0), (0.0, 0.0, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+
+
+def axle_poses(formation: Formation, pose, beta_f):
+    """Every robot's axle centre A_i in the world and its heading, from T_0-Ai = T_0-f · T_f-Hi · T_Hi-Ai (eqs 1–4).
+
+    Args:
+        formation: one formation. pose: (x_M, y_M, φ), shape (3,). beta_f: junction angles β_if, shape (n,), rad.
+
+    Returns:
+        ``(axle, heading)``: A_i, shape (n, 2), m; the unit heading (cos β_i, sin β_i), shape (n, 2), with the
+        global heading β_i = φ + β_if (eqs 30–31).
+    """
+    chain = compose(
+        compose(beam_frame(pose, formation.wheel_radius), hitch_frame(beta_f, formation.attach)),
+        axle_frame(formation.hitch_offset),
+    )
+    n = jnp.shape(beta_f)
+    axle = jnp.stack([jnp.broadcast_to(chain[0][3], n), jnp.broadcast_to(chain[1][3], n)], -1)
+    heading = jnp.stack([jnp.broadcast_to(chain[0][0], n), jnp.broadcast_to(chain[1][0], n)], -1)
+    return axle, heading
 
 
 def wheel_frame(alpha, lateral) -> Transform:

@@ -32,7 +32,7 @@ import numpy as np
 from jaxbeam import _checks
 from jaxbeam._numerics import safe_norm
 from jaxbeam._pytree import pytree_dataclass
-from jaxbeam.dh import axle_frame, beam_frame, compose, hitch_frame
+from jaxbeam.dh import axle_poses
 from jaxbeam.formation import Formation
 from jaxbeam.track import Track
 
@@ -85,13 +85,7 @@ def _rectangle(centre, along, length, width):
 
 
 def _polygons_one(formation: Formation, pose, beta_f, footprint: Footprint):
-    chain = compose(  # T_0-Ai for every robot (eqs 1–4), entries (n,)
-        compose(beam_frame(pose, formation.wheel_radius), hitch_frame(beta_f, formation.attach)),
-        axle_frame(formation.hitch_offset),
-    )
-    n = beta_f.shape
-    axle = jnp.stack([jnp.broadcast_to(chain[0][3], n), jnp.broadcast_to(chain[1][3], n)], -1)
-    along = jnp.stack([jnp.broadcast_to(chain[0][0], n), jnp.broadcast_to(chain[1][0], n)], -1)  # heading β_i
+    axle, along = axle_poses(formation, pose, beta_f)  # A_i and the heading β_i of every robot (eqs 1–4)
     robots = _rectangle(axle + footprint.body_offset * along, along, footprint.body_length, footprint.body_width)
     beam_axis = jnp.stack([jnp.cos(pose[2]), jnp.sin(pose[2])])
     beam = _rectangle(pose[:2], beam_axis, formation.beam_length, footprint.beam_width)

@@ -72,6 +72,10 @@ class Motion:
         """``(pose, twist, acceleration, jerk)`` at times ``t`` (any shape), each ``t.shape + (3,)``."""
         return self.derivatives(t, 3)
 
+    #: Which way the robots face along the beam's motion: ``"forward"`` (β_f ≈ 0, the robots pull the beam; the
+    #: junction angles are stable forwards in time) or ``"backward"`` (β_f ≈ π, the robots push it in reverse).
+    facing = "forward"
+
     @property
     def duration(self) -> float:
         """The time T at which the motion ends, s (a Python float; the longest, for a batch of motions).
@@ -87,13 +91,22 @@ class Motion:
         return max(1, math.ceil(self.duration / dt - 1e-9))
 
 
-@pytree_dataclass
+FACINGS = ("forward", "backward")
+
+
+@pytree_dataclass(static=("facing",))
 class PathMotion(Motion):
     """M along ``track`` at the speed of ``profile``, the beam tangent to the track (paper §5).
 
     Args:
         track: the path of M (:class:`~jaxbeam.track.Track`). profile: the path coordinate s(t)
             (:class:`~jaxbeam.profile.Profile`), m.
+        facing: ``"forward"`` (default): the robots face the way the beam moves and pull it (β_f ≈ 0).
+            ``"backward"``: they face the other way and push it, driving in reverse like a trailer backing up
+            (β_f ≈ π). The beam's motion is the same; only the junction angles differ. Those are unstable forwards
+            in time when facing backward, so :func:`jaxbeam.rollout` integrates them from the motion's end (where
+            β_f = π) backwards in time, where they are stable; :mod:`jaxbeam.control` keeps a real formation on
+            them with feedback. Static (part of the pytree's structure).
 
     Example:
         >>> import jaxbeam as jb
@@ -105,8 +118,14 @@ class PathMotion(Motion):
 
     track: Track
     profile: Profile
+    facing: str = "forward"
 
     def __post_init__(self):
+        if self.facing not in FACINGS:
+            raise ValueError(
+                f"facing={self.facing!r} is invalid; give 'forward' (robots pull the beam, β_f ≈ 0) or 'backward' "
+                "(robots push it in reverse, β_f ≈ π)"
+            )
         if not isinstance(self.track, Track):
             raise ValueError(f"track={_checks.describe(self.track)} must be a jaxbeam Track (see jaxbeam.make_track)")
         if not isinstance(self.profile, Profile):

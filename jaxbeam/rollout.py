@@ -6,10 +6,12 @@ shorthand for a track and a speed profile. :func:`emulate` is the paper's emulat
 wheel rates alone it integrates pose, β_f and α by the forward kinematics and reports the drift of M.
 
 Every one of them — and :func:`jaxbeam.sweep`'s metrics, the optimiser's path table and fixed-time tracking —
-runs through :func:`_scan`, one loop over samples k = 0 … N:
+runs through :func:`scan_samples`, one loop over samples k = 0 … N (so does the closed loop of
+:mod:`jaxbeam.control`):
 
 * a *source* gives sample k (a :class:`Trajectory` row): the IK flow, stepped by the integrator from sample
-  k − 1, or stored samples;
+  k − 1 (for a backward-facing motion from sample k + 1: the scan runs from the end, see :func:`rollout_steps`),
+  stored samples, or a disturbed plant under feedback;
 * the *emulator* (optional) steps the FK state from sample k − 1 to k, driven by the cubic Hermite
   interpolant of the wheel rates and accelerations of the two samples (O(dt⁴), like RK4 itself), so an
   emulation streamed beside the rollout equals :func:`emulate` of the stored trajectory;
@@ -20,6 +22,7 @@ Everything is written for one formation; ``jax.vmap`` it (or use :func:`jaxbeam.
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from functools import partial
 
@@ -184,7 +187,7 @@ def _emulator_step(formation, integrator, e: _EmulatedSample, a: Trajectory, b: 
     return integrators.step(integrator, deriv, a.t, e.state, dt, e.rates)
 
 
-def _scan(formation, y0, advance, xs, dt, integrator, *, emulator: bool, fold=None, init=None):
+def scan_samples(formation, y0, advance, xs, dt, integrator, *, emulator: bool, fold=None, init=None):
     """THE loop over samples k = 0 … N (see the module docstring).
 
     Args:
@@ -196,9 +199,11 @@ def _scan(formation, y0, advance, xs, dt, integrator, *, emulator: bool, fold=No
     Returns:
         ``(samples, emulated)`` stacked (``emulated`` None without the emulator), or the folded accumulator.
     """
-    first = jax.eval_shape(lambda: advance(y0, jax.tree.map(lambda x: x[0], xs))[1])
-    placeholder = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), first)
-    e_init = _emulated(formation, State(placeholder.pose, placeholder.beta_f, placeholder.wheel_angles), placeholder)
+    prev, e_init = None, None
+    if emulator:  # the previous sample and the emulated state, carried from step to step
+        first = jax.eval_shape(lambda: advance(y0, jax.tree.map(lambda x: x[0], xs))[1])
+        prev = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), first)
+        e_init = _emulated(formation, State(prev.pose, prev.beta_f, prev.wheel_angles), prev)
 
     def body(carry, x):
         y, prev, e, acc, started = carry
@@ -210,11 +215,12 @@ def _scan(formation, y0, advance, xs, dt, integrator, *, emulator: bool, fold=No
             state = jax.tree.map(lambda a, b: jnp.where(started, a, b), state, start)
             e = _emulated(formation, state, sample)
         record = (sample, e if emulator else None)
+        prev = sample if emulator else None
         if fold is None:
-            return (y, sample, e, acc, jnp.asarray(True)), record
-        return (y, sample, e, fold(acc, *record), jnp.asarray(True)), None
+            return (y, prev, e, acc, jnp.asarray(True)), record
+        return (y, prev, e, fold(acc, *record), jnp.asarray(True)), None
 
-    carry = (y0, placeholder, e_init, init, jnp.asarray(False))
+    carry = (y0, prev, e_init, init, jnp.asarray(False))
     (_, _, _, acc, _), stacked = jax.lax.scan(body, carry, xs)
     return acc if fold is not None else stacked
 
@@ -223,11 +229,21 @@ def _scan(formation, y0, advance, xs, dt, integrator, *, emulator: bool, fold=No
 def rollout_steps(formation, motion, beta_f0, dt, n_steps: int, integrator, order: int = 2) -> Trajectory:
     """The compiled core of :func:`rollout`, without argument checks (``dt`` may be traced; ``integrator`` an
     object; ``order`` 1 skips the jerks, NaN). One compilation per (shapes, motion kind, n_steps, integrator,
-    order), shared by every caller (the path table, tracking)."""
-    y0, advance = _ik_source(formation, motion, beta_f0, dt, integrator, order)
+    order), shared by every caller (the path table, tracking).
+
+    ``beta_f0`` is β_f at the first sample, or, for a motion with ``facing == "backward"``, at the last: the
+    junction angles are then integrated from t = n_steps·dt backwards in time (the direction in which they are
+    stable), the same scan with step −dt, and the samples returned in time order with α(0) = 0.
+    """
+    backward = motion.facing == "backward"
+    step = -dt if backward else dt
+    y0, advance = _ik_source(formation, motion, beta_f0, step, integrator, order)
     ks = jnp.arange(n_steps + 1, dtype=beta_f0.dtype)
-    traj, _ = _scan(formation, y0, advance, ks, dt, integrator, emulator=False)
-    return traj
+    traj, _ = scan_samples(formation, y0, advance, -ks[::-1] if backward else ks, step, integrator, emulator=False)
+    if not backward:
+        return traj
+    traj = jax.tree.map(lambda x: x[::-1], traj)  # t = -k·(-dt): samples from the end back to 0, reversed
+    return dataclasses.replace(traj, wheel_angles=traj.wheel_angles - traj.wheel_angles[0])
 
 
 def streamed(formation, motion, beta_f0, dt, n_steps, integrator, fold, init, *, order):
@@ -235,13 +251,26 @@ def streamed(formation, motion, beta_f0, dt, n_steps, integrator, fold, init, *,
     memory does not grow with ``n_steps``. Not jitted (the caller's batch is)."""
     y0, advance = _ik_source(formation, motion, beta_f0, dt, integrator, order)
     ks = jnp.arange(n_steps + 1, dtype=beta_f0.dtype)
-    return _scan(formation, y0, advance, ks, dt, integrator, emulator=True, fold=fold, init=init)
+    return scan_samples(formation, y0, advance, ks, dt, integrator, emulator=True, fold=fold, init=init)
 
 
-def initial_angles(formation: Formation, beta_f0):
-    """β_f(0) (n,) checked, default zeros (robots along the beam), in the formation's float dtype."""
+def initial_angles(formation: Formation, beta_f0, motion: Motion | None = None):
+    """β_f(0) (n,) checked, default zeros (robots along the beam), in the formation's float dtype.
+
+    For a backward-facing ``motion`` it is β_f at the motion's end instead, π (robots aligned behind the beam's
+    direction of travel, pushing it); a start angle cannot be given there (:func:`rollout` says why).
+    """
     n = formation.n_robots
     dtype = jnp.result_type(formation.beam_length, float)
+    if motion is not None and motion.facing == "backward":
+        if beta_f0 is not None:
+            raise ValueError(
+                f"beta_f0={_checks.describe(beta_f0)} cannot be given for a motion with facing='backward': its "
+                "junction angles are unstable forwards in time, so the reference is integrated from the end "
+                "(beta_f = pi) backwards; drop beta_f0, and to run a real formation from another start use "
+                "jb.control.closed_loop (initial offsets in jb.control.Disturbance)"
+            )
+        return jnp.full((n,), jnp.pi, dtype)
     return jnp.zeros((n,), dtype) if beta_f0 is None else _checks.shapes(beta_f0=(beta_f0, (n,)))[0]
 
 
@@ -264,7 +293,8 @@ def rollout(
         dt: step in seconds (> 0).
         n_steps: number of steps; default covers ``motion.duration`` (read from a concrete motion, also one
             closed over inside ``jit``; a traced motion needs ``n_steps``).
-        beta_f0: initial junction angles β_f (n,), rad; default 0 (robots along the beam).
+        beta_f0: initial junction angles β_f (n,), rad; default 0 (robots along the beam). Not for a motion with
+            ``facing="backward"``: its β_f are integrated from the end (β_f = π) backwards in time.
         integrator: ``"rk4"`` (default), ``"heun"``, ``"euler"`` or an integrator object.
         limits: optional :class:`~jaxbeam.limits.WheelLimits`: a :class:`~jaxbeam.limits.LimitWarning` names each
             limit the rollout exceeds, where and why (:func:`~jaxbeam.limits.limit_report`). Needs concrete
@@ -291,7 +321,7 @@ def rollout(
         )
     integrator = resolve(integrator)
     n_steps = motion.n_steps(dt) if n_steps is None else count("n_steps", n_steps)
-    beta_f0 = initial_angles(formation, beta_f0)
+    beta_f0 = initial_angles(formation, beta_f0, motion)
     if limits is not None and not isinstance(limits, WheelLimits):
         raise ValueError(f"limits={_checks.describe(limits)} must be a jaxbeam.WheelLimits or None")
     traj = rollout_steps(formation, motion, beta_f0, jnp.asarray(dt, beta_f0.dtype), n_steps, integrator)
@@ -352,7 +382,7 @@ def simulate(
 @partial(jax.jit, static_argnames=("integrator",))
 def _emulate(formation, traj, integrator):
     dt = traj.t[1] - traj.t[0]
-    _, e = _scan(formation, None, lambda y, row: (y, row), traj, dt, integrator, emulator=True)
+    _, e = scan_samples(formation, None, lambda y, row: (y, row), traj, dt, integrator, emulator=True)
     return Emulation(traj.t, e.state.pose, e.state.beta_f, e.state.wheel_angles, e.residual, e.drift, jnp.max(e.drift))
 
 

@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 
 import jaxbeam as jb
 from jaxbeam.rollout import rollout_steps
@@ -128,3 +129,30 @@ def test_a_traced_motion_needs_n_steps(short_course):
     n = jb.PathMotion(track, prof).n_steps(0.05)
     traced = jax.jit(lambda p: jb.simulate(f, track, p, dt=0.05, n_steps=n).wheel_rates)(prof)
     np.testing.assert_allclose(traced, jb.simulate(f, track, prof, dt=0.05).wheel_rates, atol=1e-12)
+
+
+def test_backward_facing_reference_solves_the_ik_ode_from_its_end(short_course):
+    """facing="backward": the same beam motion, β_f integrated from β_f(T) = π backwards in time; checked against
+    scipy's adaptive integrator run backwards from the end on the IK's β̇_f."""
+    track, prof = short_course
+    f = jb.Formation(hitch_offset=0.15)
+    rev = jb.PathMotion(track, prof, facing="backward")
+    ref = jb.rollout(f, rev, dt=0.05)
+    fwd = jb.rollout(f, jb.PathMotion(track, prof), dt=0.05)
+    np.testing.assert_allclose(ref.pose, fwd.pose, rtol=1e-14, atol=1e-14)  # the same beam motion
+    np.testing.assert_allclose(ref.t, fwd.t, rtol=1e-14)
+    np.testing.assert_allclose(ref.beta_f[-1], np.pi, atol=1e-12)
+    np.testing.assert_array_equal(ref.wheel_angles[0], np.zeros((2, 2)))
+    assert np.all(ref.wheel_rates[ref.speed > 0.05] < 0)  # pushing: every wheel turns backwards
+
+    @jax.jit
+    def ik(t, beta_f):
+        pose, twist = rev.pose_twist(t)
+        return jb.inverse_kinematics(f, pose, beta_f, twist)[1]
+
+    end = float(ref.t[-1])
+    sol = solve_ivp(
+        lambda t, b: np.asarray(ik(t, b)), (end, 0.0), np.full(2, np.pi), rtol=1e-10, atol=1e-12, dense_output=True
+    )
+    np.testing.assert_allclose(ref.beta_f, sol.sol(np.asarray(ref.t)).T, atol=1e-5)
+    assert np.max(np.abs(ref.beta_f - np.pi)) > 0.1  # the corner really turns the robots
