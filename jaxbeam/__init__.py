@@ -1,14 +1,15 @@
 """jaxbeam: differentiable kinematics of differential-drive robot formations carrying a rigid beam.
 
 The public surface, in the order data flows through it: formation → dh → constraints → kinematics →
-track/profile/motion → rollout → geometry (footprints, corridors, clearance) → metrics/sweep (grid) → optimize →
+track/profile/motion → rollout → geometry (footprints, corridors, clearance) → metrics/sweep (grid) → optimize /
+control (``jb.control``: LQR from autodiff, disturbances, Monte Carlo) →
 commands/plot/cli (``jb.plot`` is imported on first use, so ``import jaxbeam`` does not import matplotlib).
 ``jb.paper`` holds the paper's closed forms as printed: a test oracle, not part of the model.
 """
 
 import importlib
 
-from jaxbeam import dh, optimize, path
+from jaxbeam import control, dh, optimize, path
 from jaxbeam import paper as paper  # the oracle: reachable as jb.paper, not in __all__
 from jaxbeam.batch import SweepMetrics, sweep
 from jaxbeam.commands import Commands, export_commands
@@ -86,6 +87,7 @@ __all__ = [
     "beam_motion",
     "clearance",
     "constraint_matrix",
+    "control",
     "corner_track",
     "corridor",
     "dh",

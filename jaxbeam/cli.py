@@ -1,4 +1,4 @@
-"""The ``jaxbeam`` command line: ``simulate``, ``sweep``, ``optimize`` and ``config``.
+"""The ``jaxbeam`` command line: ``simulate``, ``sweep``, ``optimize``, ``control`` and ``config``.
 
 ``jaxbeam config --example`` prints a complete, commented scenario file (see :mod:`jaxbeam.config`) that every
 command reads with ``--config``; flags override its keys.
@@ -433,6 +433,101 @@ def cmd_optimize(args) -> int:
     return 1
 
 
+def cmd_control(args) -> int:
+    import jax
+    import jax.numpy as jnp
+
+    import jaxbeam as jb
+    from jaxbeam import control, plot
+    from jaxbeam._io import ensure_dir
+
+    for flag in ("radius_error", "radius_noise", "rate_noise", "pose_noise", "beta_noise"):
+        value = getattr(args, flag)
+        if not np.isfinite(value) or value < 0 or (flag == "radius_error" and value >= 1):
+            what = "a fraction >= 0 and < 1 of the radius" if flag == "radius_error" else "a standard deviation >= 0"
+            raise ValueError(f"--{flag.replace('_', '-')} {value} is invalid: give {what}")
+    if args.runs < 0:
+        raise ValueError(f"--runs {args.runs} is invalid: give a whole number >= 0 of runs (0 skips the Monte Carlo)")
+    out = ensure_dir(args.out)
+    sc = _scenario(args)
+    f, track = sc.formation, sc.track
+    dt = sc.simulation["dt"]
+    motion = jb.PathMotion(
+        track, jb.speed_profile(track, **sc.profile), facing="backward" if args.reverse else "forward"
+    )
+    n = f.n_robots
+    scale = np.ones((n, 2))
+    scale[0, 0] += args.radius_error  # robot 1's wheel B
+    dist = control.Disturbance(
+        wheel_radius_scale=jnp.asarray(scale),
+        radius_noise=args.radius_noise,
+        rate_noise=args.rate_noise,
+        pose_noise=args.pose_noise,
+        beta_noise=args.beta_noise,
+    )
+    key = jax.random.key(args.seed)
+    t0 = time.perf_counter()
+    ctrl = control.lqr(f, motion, dt) if args.controller == "lqr" else control.kanayama(f, motion, dt)
+    jax.block_until_ready(ctrl.reference.pose)
+    gains_s = time.perf_counter() - t0
+    label = {"lqr": "LQR", "kanayama": "Kanayama (per robot)"}[args.controller]
+    runs = {"open loop": control.closed_loop(f, motion, None, dist, dt, key)}
+    runs[label] = control.closed_loop(f, motion, ctrl, dist, dt, key)
+    paths = [plot.save(plot.tracking_error(runs)[0], out / f"control_error.{args.format}", dpi=args.dpi)]
+    summary = {
+        "facing": motion.facing,
+        "controller": args.controller,
+        "dt_s": float(dt),
+        "duration_s": float(motion.duration),
+        "disturbance": {
+            k: getattr(args, k) for k in ("radius_error", "radius_noise", "rate_noise", "pose_noise", "beta_noise")
+        },
+        "seed": args.seed,
+        "controller_build_s": gains_s,
+    }
+    for name, run in runs.items():
+        summary[name] = {
+            "max_error_m": float(run.max_error),
+            "final_error_m": float(run.final_error),
+            "max_beta_error_rad": float(run.max_beta_error),
+            "jackknife": bool(run.jackknife),
+            "peak_command_rad_s": float(jnp.max(jnp.abs(run.command))),
+        }
+    if args.runs:
+        t0 = time.perf_counter()
+        progress = None if args.quiet else _progress
+        mc = control.monte_carlo(
+            f, motion, ctrl, dist, args.runs, jax.random.fold_in(key, 1), chunk_size=100, progress=progress
+        )
+        elapsed = time.perf_counter() - t0
+        quantiles = mc.quantiles((0.5, 0.95, 0.99))
+        summary["monte_carlo"] = {
+            "runs": args.runs,
+            "seconds": elapsed,
+            "jackknife_rate": float(mc.jackknife_rate()),
+            **{f"{k}_quantiles_50_95_99": v for k, v in quantiles.items()},
+        }
+        paths.append(plot.save(plot.error_histogram(mc)[0], out / f"control_histogram.{args.format}", dpi=args.dpi))
+        header = ["run", "max_error", "final_error", "max_beta_error", "peak_wheel_rate", "max_slip", "jackknife"]
+        columns = [np.arange(args.runs)] + [np.asarray(getattr(mc, k), float) for k in header[1:]]
+        _csv(out / "control_runs.csv", header, np.stack(columns, 1))
+    _json(out / "control.json", summary)
+    closed, open_ = summary[label], summary["open loop"]
+    text = (
+        f"{motion.facing}: {label} keeps M within {1000 * closed['max_error_m']:.3g} mm of the reference"
+        f"{' (jackknifed)' if closed['jackknife'] else ''}; open loop ends {open_['final_error_m']:.3g} m off"
+        f"{' and jackknifes' if open_['jackknife'] else ''}"
+    )
+    if args.runs:
+        mcs = summary["monte_carlo"]
+        text += (
+            f"; {args.runs} runs: max error 95th percentile {1000 * mcs['max_error_quantiles_50_95_99'][1]:.3g} mm, "
+            f"{100 * mcs['jackknife_rate']:.3g} % jackknifed ({mcs['seconds']:.1f} s)"
+        )
+    print(f"{text}; wrote {len(paths) + 1 + bool(args.runs)} files to {out}/")
+    return 0
+
+
 _EPILOG = f"""\
 start from a scenario file: jaxbeam config --example > scenario.toml; edit it; then
   jaxbeam simulate --config scenario.toml   (sweep and optimize read it too; flags override its keys)
@@ -531,6 +626,28 @@ def _parser() -> argparse.ArgumentParser:
     op.add_argument("--spans", "--intervals", dest="spans", type=int, default=200, help="spline spans (default 200)")
     op.add_argument("--quiet", action="store_true", help="no progress display")
     op.set_defaults(func=cmd_optimize)
+    ct = sub.add_parser(
+        "control",
+        parents=[common],
+        help="closed-loop control: LQR vs open loop under wheel-radius errors and noise, Monte Carlo",
+        epilog=_EPILOG,
+        formatter_class=raw,
+    )
+    ct.add_argument("--reverse", action="store_true", help="the robots face backwards and push the beam (beta_f ~ pi)")
+    ct.add_argument("--controller", choices=("lqr", "kanayama"), default="lqr", help="feedback law (default lqr)")
+    ct.add_argument(
+        "--radius-error", type=float, default=0.01, help="robot 1's wheel B larger by this fraction (default 0.01)"
+    )
+    ct.add_argument(
+        "--radius-noise", type=float, default=0.0, help="sigma of a random radius error per wheel and run (fraction)"
+    )
+    ct.add_argument("--rate-noise", type=float, default=0.0, help="sigma of motor-rate noise, rad/s (default 0)")
+    ct.add_argument("--pose-noise", type=float, default=0.0, help="sigma of pose measurement noise, m and rad")
+    ct.add_argument("--beta-noise", type=float, default=0.0, help="sigma of junction-angle measurement noise, rad")
+    ct.add_argument("--runs", type=int, default=200, help="Monte Carlo runs (default 200; 0 skips it)")
+    ct.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    ct.add_argument("--quiet", action="store_true", help="no progress bar")
+    ct.set_defaults(func=cmd_control)
     cf = sub.add_parser("config", help="print a complete, commented scenario file, or check one")
     what = cf.add_mutually_exclusive_group(required=True)
     what.add_argument("--example", action="store_true", help="print a scenario TOML with every key, unit and default")

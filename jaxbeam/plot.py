@@ -39,12 +39,14 @@ __all__ = [
     "animate",
     "beam_rate",
     "envelope",
+    "error_histogram",
     "heatmap",
     "junction_angles",
     "optimisation_figures",
     "paper_figures",
     "save",
     "speed",
+    "tracking_error",
     "trajectory",
     "wheel_rates",
 ]
@@ -432,6 +434,84 @@ def heatmap(x, y, z, *, xlabel, ylabel, label, limit=None, limit_label=None, tit
                     0.02, 0.97, f"{text}: {where}", transform=ax.transAxes, va="top", color="w", bbox=box, gid="limit"
                 )
         _decorate(ax, xlabel, ylabel, title)
+    return fig, ax
+
+
+def tracking_error(runs, *, ax=None, style=None, title=None, log: bool = True):
+    """Distance of M from its reference over time for labelled closed-loop runs (open vs closed loop).
+
+    Args:
+        runs: ``{label: run}`` of :class:`~jaxbeam.control.ClosedLoop` results (e.g. ``{"open loop": a, "LQR":
+            b}``); each line ends with a dot at its last finite value, a cross where the run jackknifed.
+        log: a logarithmic error axis (default; errors span mm to m). ax, style: as for :func:`trajectory`.
+        title: default "Tracking error of M" ("" for none).
+
+    Returns:
+        ``(fig, ax)``.
+    """
+    if not isinstance(runs, Mapping) or not runs:
+        raise ValueError("tracking_error: runs must be a non-empty dict {label: jb.control.closed_loop(...) result}")
+    with _style(style):
+        fig, ax = _axes(ax, _LINE_SIZE)
+        for label, run in runs.items():
+            t, error = _field(run, "t", "tracking_error"), _field(run, "error", "tracking_error")
+            if t.ndim != 1 or error.shape != t.shape:
+                raise ValueError(f"tracking_error: run {label!r} is a batch; give single runs (one per label)")
+            error = np.where(np.isfinite(error), error, np.nan)
+            (line,) = ax.plot(t, error, label=f"{label}: max {_length(np.nanmax(error))}")
+            jack = np.abs(_field(run, "beta_error", "tracking_error")).max(-1) > np.pi / 2
+            if jack.any():
+                k = int(np.argmax(jack))
+                ax.plot(t[k], error[k], "x", color=line.get_color(), ms=8, label=f"{label}: jackknife at {t[k]:.1f} s")
+        if log:
+            ax.set_yscale("log")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize="small")
+        _decorate(
+            ax, "$t$ [s]", "distance of M from its reference [m]", "Tracking error of M" if title is None else title
+        )
+    return fig, ax
+
+
+def _length(metres: float) -> str:
+    return f"{1000 * metres:.3g} mm" if metres < 0.1 else f"{metres:.3g} m"
+
+
+def error_histogram(mc, *, field: str = "max_error", bins: int = 40, ax=None, style=None, title=None):
+    """Histogram over the Monte Carlo runs of one summary (default the max distance of M from its reference).
+
+    Args:
+        mc: a :class:`~jaxbeam.control.MonteCarlo` (one formation). field: ``"max_error"``, ``"final_error"``
+            (m), ``"max_beta_error"`` (rad), ``"peak_wheel_rate"`` (rad/s) or ``"max_slip"`` (m/s).
+        bins: histogram bins (>= 1). ax, style: as for :func:`trajectory`. title: default says the runs and the
+            jackknife count.
+
+    Returns:
+        ``(fig, ax)``; the median and the 95th percentile are drawn as vertical lines.
+    """
+    units = {"max_error": "m", "final_error": "m", "max_beta_error": "rad", "peak_wheel_rate": "rad/s"}
+    units["max_slip"] = "m/s"
+    if field not in units:
+        raise ValueError(f"error_histogram: field={field!r} is unknown; give one of {sorted(units)}")
+    bins = _check_count("bins", bins, 1)
+    values = _field(mc, field, "error_histogram")
+    if values.ndim != 1:
+        raise ValueError("error_histogram: mc holds a batch of formations; give one (jax.tree.map(lambda x: x[i], mc))")
+    jack = np.asarray(mc.jackknife)
+    finite = values[np.isfinite(values)]
+    with _style(style):
+        fig, ax = _axes(ax, _LINE_SIZE)
+        if finite.size:
+            ax.hist(finite, bins=bins, color="C0", alpha=0.8)
+            for q, ls in ((0.5, "-"), (0.95, "--")):
+                v = float(np.quantile(finite, q))
+                ax.axvline(v, color="k", ls=ls, lw=1, label=f"{int(100 * q)}th percentile {v:.3g} {units[field]}")
+            ax.legend(fontsize="small")
+        ax.grid(alpha=0.3)
+        default = f"{values.size} runs, {int(jack.sum())} jackknifed"
+        if finite.size < values.size:
+            default += f", {values.size - finite.size} non-finite (not shown)"
+        _decorate(ax, f"{field.replace('_', ' ')} [{units[field]}]", "runs", default if title is None else title)
     return fig, ax
 
 

@@ -16,11 +16,13 @@ TRACK = jb.make_track([jb.Straight(0.5), jb.Corner(0.5, 1.0, 0.2)])
 PROF = jb.speed_profile(TRACK, 0.2, max_accel=0.2)
 BATCH = jb.stack([F, F])
 MOTION = jb.PathMotion(TRACK, PROF)
+BACKWARD = jb.PathMotion(TRACK, PROF, facing="backward")
 L = jb.WheelLimits(5, 5)
 WAYPOINTS = jb.track_from_waypoints
 LEG = [[0, 0], [1, 0], [1, 1]]
 NAN, INF = math.nan, math.inf
 opt = jb.optimize
+ctl = jb.control
 
 
 def _deprecated(fn):
@@ -40,6 +42,19 @@ def _through(**kwargs):
     args = {"formation": F, "corridor": jb.hallway(0.6), "start": (-1.7, 0, 0), "goal": (0, 1.7, np.pi / 2)}
     args = {**args, "limits": jb.WheelLimits(10.0, 20.0), **kwargs}
     return opt.through_corridor(**args)
+
+
+def _lqr():
+    return ctl.lqr(F, MOTION, 0.1)
+
+
+def _closed(**kwargs):
+    args = {"formation": F, "motion": MOTION, "controller": _lqr(), "dt": 0.1, **kwargs}
+    return ctl.closed_loop(**args)
+
+
+def _mc():
+    return ctl.MonteCarlo(*(jnp.zeros(2),) * 6)
 
 
 def _formation(**kwargs):
@@ -339,6 +354,29 @@ def _rows():
         ("narrowest angle", lambda: opt.narrowest_corridor(F, angle=np.pi), ValueError, "angle="),
         ("narrowest batch", lambda: opt.narrowest_corridor(BATCH), ValueError, "one jaxbeam Formation"),
         ("narrowest leg", lambda: opt.narrowest_corridor(F, leg=1.0), ValueError, "leg=1 m is too short"),
+        ("facing unknown", lambda: jb.PathMotion(TRACK, PROF, facing="reverse"), ValueError, "facing='reverse'"),
+        ("backward beta_f0", lambda: jb.rollout(F, BACKWARD, 0.1, beta_f0=z2), ValueError, "beta_f0=.*facing='back"),
+        ("disturbance scale 0", lambda: ctl.Disturbance(wheel_radius_scale=0.0), ValueError, "wheel_radius_scale="),
+        ("disturbance scale shape", lambda: ctl.Disturbance(wheel_radius_scale=z3), ValueError, r"shape \(3,\)"),
+        ("disturbance noise negative", lambda: ctl.Disturbance(rate_noise=-0.1), ValueError, "rate_noise=-0.1"),
+        ("disturbance noise NaN", lambda: ctl.Disturbance(pose_noise=NAN), ValueError, "pose_noise=nan"),
+        ("disturbance offset shape", lambda: ctl.Disturbance(initial_offset=z2), ValueError, "initial_offset has"),
+        ("disturbance saturate", lambda: ctl.Disturbance(saturate=5.0), ValueError, "saturate=5.0"),
+        ("disturbance robots", lambda: _closed(disturbance=ctl.Disturbance(beta_noise=z3)), ValueError, "beta_noise"),
+        ("lqr q shape", lambda: ctl.lqr(F, MOTION, 0.1, q=z2), ValueError, r"q has shape \(2,\)"),
+        ("lqr q negative", lambda: ctl.lqr(F, MOTION, 0.1, q=-jnp.ones(5)), ValueError, "q has a negative"),
+        ("lqr r singular", lambda: ctl.lqr(F, MOTION, 0.1, r=jnp.zeros(4)), ValueError, "r must be positive"),
+        ("lqr dt", lambda: ctl.lqr(F, MOTION, 0.0), ValueError, "dt=0.0"),
+        ("lqr motion", lambda: ctl.lqr(F, TRACK, 0.1), ValueError, "motion=.*must be a jaxbeam Motion"),
+        ("kanayama gain", lambda: ctl.kanayama(F, MOTION, 0.1, k_y=-1.0), ValueError, "k_y=-1.0"),
+        ("closed_loop controller", lambda: _closed(controller="lqr"), ValueError, "controller='lqr'"),
+        ("closed_loop dt", lambda: _closed(dt=0.05), ValueError, "built for dt=0.1 but dt=0.05"),
+        ("closed_loop key", lambda: _closed(key=3), ValueError, "key=3 must be a JAX random key"),
+        ("closed_loop batch", lambda: _closed(formation=BATCH), ValueError, "formation is a batch"),
+        ("closed_loop other motion", lambda: _closed(motion=BACKWARD, n_steps=3), ValueError, "covers .* steps"),
+        ("monte_carlo n", lambda: ctl.monte_carlo(F, MOTION, None, n=0), ValueError, "n=0"),
+        ("monte_carlo batch ctrl", lambda: ctl.monte_carlo(BATCH, MOTION, _lqr(), n=1), ValueError, "batched like"),
+        ("mc quantiles", lambda: _mc().quantiles((0.5, 2.0)), ValueError, r"q=\[0.5, 2.0\]"),
     ]
 
 

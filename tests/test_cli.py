@@ -246,6 +246,9 @@ def test_export_commands_writes_csv_and_reports_the_hold_drift(tmp_path, config)
         (["optimize", "--max-rate", "0"], "", "--max-rate 0.0 is invalid: give a positive wheel-rate limit in rad/s"),
         (["simulate"], "this is not toml", "invalid TOML"),
         (["simulate", "--path", "missing.csv"], "", "path file 'missing.csv' does not exist"),
+        (["control", "--runs", "-1"], "", "--runs -1 is invalid: give a whole number >= 0"),
+        (["control", "--radius-error", "1.5"], "", "--radius-error 1.5 is invalid: give a fraction >= 0 and < 1"),
+        (["control", "--rate-noise", "nan"], "", "--rate-noise nan is invalid: give a standard deviation >= 0"),
     ],
 )
 def test_user_mistakes_give_one_line_and_exit_2(tmp_path, argv, toml, message):
@@ -325,3 +328,22 @@ def test_path_file_replaces_the_track_fitted_or_filleted(tmp_path, config):
         assert summary["track_length_m"] == pytest.approx(float(expected.length), rel=1e-12)
         assert ("fitted to 40 samples, max error" in err) == (path is samples)
     assert float(jb.track_from_file(samples)[0].length) == pytest.approx(float(track.length), abs=1e-3)
+
+
+def test_control_writes_figures_and_a_summary_that_holds_the_reference(tmp_path, config):
+    """`jaxbeam control --reverse`: the closed loop follows the reverse reference the open loop loses; the Monte
+    Carlo runs are in the CSV and the JSON, the figures are written."""
+    out = tmp_path / "ctl"
+    argv = ["control", "--config", str(config), "--reverse", "--runs", "3", "--rate-noise", "0.2", "--dpi", "40"]
+    code, text, err = _run([*argv, "--quiet", "--out", str(out)])
+    assert code == 0, err
+    summary = _strict_json((out / "control.json").read_text())
+    assert summary["facing"] == "backward" and summary["controller"] == "lqr"
+    assert summary["LQR"]["max_error_m"] < 0.05 and not summary["LQR"]["jackknife"]
+    assert summary["open loop"]["final_error_m"] > 10 * summary["LQR"]["max_error_m"]
+    assert summary["monte_carlo"]["runs"] == 3
+    header, rows = _read_csv(out / "control_runs.csv")
+    assert header[:2] == ["run", "max_error"] and len(rows) == 3
+    assert max(float(r[1]) for r in rows) < 0.05
+    assert (out / "control_error.png").stat().st_size > 0 and (out / "control_histogram.png").stat().st_size > 0
+    assert "LQR keeps M within" in text

@@ -51,5 +51,5 @@ def test_problems_sees_skipped_cells_errors_and_the_wrong_size():
     assert problems(nbformat.v4.new_notebook(cells=[ran]))[0].startswith("the first code cell did not report small")
 
 
-def test_there_are_five_notebooks():
-    assert [p.stem[:2] for p in NOTEBOOKS] == ["01", "02", "03", "04", "05"]
+def test_there_are_six_notebooks():
+    assert [p.stem[:2] for p in NOTEBOOKS] == ["01", "02", "03", "04", "05", "06"]

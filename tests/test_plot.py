@@ -362,3 +362,41 @@ def test_animation_is_a_wide_gif_with_a_time_stamp(run, tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["emulator.gif"]
     with pytest.raises(ValueError, match="frames=0"):
         plot.animate(run.f, run.emu, tmp_path / "x.gif", frames=0)
+
+
+def _closed_loop_like(error, beta_error):
+    t = np.arange(error.size) * 0.1
+    return SimpleNamespace(t=t, error=error, beta_error=beta_error)
+
+
+def test_tracking_error_draws_each_run_and_marks_the_jackknife():
+    calm = _closed_loop_like(np.full(50, 1e-3), np.zeros((50, 2)))
+    lost = np.zeros((50, 2))
+    lost[30:, 1] = 2.0  # jackknifed from t = 3.0 s
+    drift = _closed_loop_like(np.linspace(0, 2.0, 50), lost)
+    fig, ax = plot.tracking_error({"LQR": calm, "open loop": drift})
+    lines = ax.get_lines()
+    np.testing.assert_allclose(lines[0].get_ydata(), calm.error)
+    np.testing.assert_allclose(lines[1].get_ydata(), drift.error)
+    assert lines[2].get_marker() == "x" and lines[2].get_xdata()[0] == pytest.approx(3.0)
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["LQR: max 1 mm", "open loop: max 2 m", "open loop: jackknife at 3.0 s"]
+    assert ax.get_yscale() == "log"
+    with pytest.raises(ValueError, match="runs must be a non-empty dict"):
+        plot.tracking_error([calm])
+
+
+def test_error_histogram_counts_the_runs_and_their_quantiles():
+    rng = np.random.default_rng(0)
+    values = np.abs(rng.normal(size=200)) * 1e-3
+    values[0] = np.inf
+    mc = SimpleNamespace(max_error=values, jackknife=np.arange(200) < 3)
+    fig, ax = plot.error_histogram(mc, bins=20)
+    assert sum(p.get_height() for p in ax.patches) == 199  # the non-finite run is left out, and said so
+    assert ax.get_title() == "200 runs, 3 jackknifed, 1 non-finite (not shown)"
+    median = [line.get_xdata()[0] for line in ax.get_lines()][0]
+    assert median == pytest.approx(np.median(values[1:]))
+    with pytest.raises(ValueError, match="field='error' is unknown"):
+        plot.error_histogram(mc, field="error")
+    with pytest.raises(ValueError, match="a batch of formations"):
+        plot.error_histogram(SimpleNamespace(max_error=np.zeros((2, 3)), jackknife=np.zeros((2, 3), bool)))
