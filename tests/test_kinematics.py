@@ -132,11 +132,14 @@ def _geometry_fn(fn):
 
 
 def test_check_grads_through_ik_and_fk():
+    """Second order in each mode (forward over forward, reverse over reverse), each against finite differences.
+    The mixed orders would check the same second derivatives again at twice the compile time (64 s → 35 s)."""
     args_ik = (1.0, 0.09, 0.1, 0.05, jnp.array([0.1, 0.2, 0.7]), jnp.array([0.3, -0.2]), jnp.array([0.2, 0.1, 0.3]))
-    check_grads(_geometry_fn(jb.inverse_kinematics), args_ik, order=2, modes=("fwd", "rev"), eps=1e-5)
     w = jnp.array([[3.0, 4.5], [4.0, 3.2]])
     args_fk = (*args_ik[:6], w)
-    check_grads(_geometry_fn(jb.forward_kinematics), args_fk, order=2, modes=("fwd", "rev"), eps=1e-5)
+    for fn, args in ((jb.inverse_kinematics, args_ik), (jb.forward_kinematics, args_fk)):
+        for mode in ("fwd", "rev"):
+            check_grads(_geometry_fn(fn), args, order=2, modes=(mode,), eps=1e-5)
 
 
 def test_gradients_finite_at_phi_zero_beta_zero():
