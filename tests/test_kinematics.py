@@ -133,7 +133,7 @@ def _geometry_fn(fn):
 
 def test_check_grads_through_ik_and_fk():
     """Second order in each mode (forward over forward, reverse over reverse), each against finite differences.
-    The mixed orders would check the same second derivatives again at twice the compile time (64 s → 35 s)."""
+    The mixed orders would check the same second derivatives again at twice the compile time (64 s → 43 s)."""
     args_ik = (1.0, 0.09, 0.1, 0.05, jnp.array([0.1, 0.2, 0.7]), jnp.array([0.3, -0.2]), jnp.array([0.2, 0.1, 0.3]))
     w = jnp.array([[3.0, 4.5], [4.0, 3.2]])
     args_fk = (*args_ik[:6], w)
