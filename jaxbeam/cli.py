@@ -443,8 +443,8 @@ def cmd_control(args) -> int:
 
     for flag in ("radius_error", "radius_noise", "rate_noise", "pose_noise", "beta_noise"):
         value = getattr(args, flag)
-        if not np.isfinite(value) or value < 0 or (flag == "radius_error" and value >= 1):
-            what = "a fraction >= 0 and < 1 of the radius" if flag == "radius_error" else "a standard deviation >= 0"
+        if not np.isfinite(value) or (abs(value) >= 1 if flag == "radius_error" else value < 0):
+            what = "a fraction > -1 and < 1 of the radius" if flag == "radius_error" else "a standard deviation >= 0"
             raise ValueError(f"--{flag.replace('_', '-')} {value} is invalid: give {what}")
     if args.runs < 0:
         raise ValueError(f"--runs {args.runs} is invalid: give a whole number >= 0 of runs (0 skips the Monte Carlo)")
@@ -468,7 +468,7 @@ def cmd_control(args) -> int:
     key = jax.random.key(args.seed)
     t0 = time.perf_counter()
     ctrl = control.lqr(f, motion, dt) if args.controller == "lqr" else control.kanayama(f, motion, dt)
-    jax.block_until_ready(ctrl.reference.pose)
+    jax.block_until_ready(ctrl)
     gains_s = time.perf_counter() - t0
     label = {"lqr": "LQR", "kanayama": "Kanayama (per robot)"}[args.controller]
     runs = {"open loop": control.closed_loop(f, motion, None, dist, dt, key)}
@@ -513,9 +513,12 @@ def cmd_control(args) -> int:
         _csv(out / "control_runs.csv", header, np.stack(columns, 1))
     _json(out / "control.json", summary)
     closed, open_ = summary[label], summary["open loop"]
+    if closed["jackknife"] or not np.isfinite(closed["max_error_m"]):
+        held = f"{label} loses the reference (jackknifes)"
+    else:
+        held = f"{label} keeps M within {1000 * closed['max_error_m']:.3g} mm of the reference"
     text = (
-        f"{motion.facing}: {label} keeps M within {1000 * closed['max_error_m']:.3g} mm of the reference"
-        f"{' (jackknifed)' if closed['jackknife'] else ''}; open loop ends {open_['final_error_m']:.3g} m off"
+        f"{motion.facing}: {held}; open loop ends {open_['final_error_m']:.3g} m off"
         f"{' and jackknifes' if open_['jackknife'] else ''}"
     )
     if args.runs:
@@ -636,7 +639,10 @@ def _parser() -> argparse.ArgumentParser:
     ct.add_argument("--reverse", action="store_true", help="the robots face backwards and push the beam (beta_f ~ pi)")
     ct.add_argument("--controller", choices=("lqr", "kanayama"), default="lqr", help="feedback law (default lqr)")
     ct.add_argument(
-        "--radius-error", type=float, default=0.01, help="robot 1's wheel B larger by this fraction (default 0.01)"
+        "--radius-error",
+        type=float,
+        default=0.01,
+        help="robot 1's wheel B larger by this fraction (default 0.01; negative: smaller)",
     )
     ct.add_argument(
         "--radius-noise", type=float, default=0.0, help="sigma of a random radius error per wheel and run (fraction)"

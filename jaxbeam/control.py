@@ -44,7 +44,7 @@ from jaxbeam.kinematics import forward_kinematics
 from jaxbeam.limits import TracedLimits, WheelLimits
 from jaxbeam.metrics import JACKKNIFE_BOUND
 from jaxbeam.motion import Motion
-from jaxbeam.rollout import count, initial_angles, rollout_steps, scan_samples
+from jaxbeam.rollout import check_horizon, count, initial_angles, rollout_steps, scan_samples
 
 __all__ = [
     "LQR",
@@ -83,7 +83,8 @@ class Disturbance:
         wheel_radius_scale: true radius / nominal radius per wheel, shape (n, 2) (column 0 wheel B, 1 wheel C) or
             a scalar for all: a wheel of scale 1.01 rolls 1 % further per radian. > 0.
         radius_noise: σ of a random relative error of every wheel's radius, drawn once per run (manufacturing
-            tolerance, tyre wear): the scale of a run is ``wheel_radius_scale · (1 + radius_noise · N(0, 1))``.
+            tolerance, tyre wear): the scale of a run is ``wheel_radius_scale · (1 + radius_noise · N(0, 1))``
+            (keep it small: a draw below −1/radius_noise would make a radius negative).
         rate_noise: σ of white Gaussian noise on every motor rate, drawn per step and held over it, rad/s. >= 0.
         pose_noise: σ of the measurement noise on (x_M, y_M, φ), m and rad: a scalar for all three or shape (3,).
         beta_noise: σ of the measurement noise on each β_if, rad (scalar or (n,)).
@@ -112,18 +113,18 @@ class Disturbance:
     def __post_init__(self):
         names = ("wheel_radius_scale", "radius_noise", "rate_noise", "pose_noise", "beta_noise", "initial_offset")
         names += ("initial_beta_offset",)
+        if isinstance(self.saturate, WheelLimits):
+            object.__setattr__(self, "saturate", TracedLimits.of(self.saturate))
         if _is_traced(*(getattr(self, n) for n in names)):
             for name in names:
                 object.__setattr__(self, name, jnp.asarray(getattr(self, name)))
             return
         for name in names:
             object.__setattr__(self, name, _checks.as_float(f"Disturbance: {name}", getattr(self, name)))
-        if self.saturate is not None and not isinstance(self.saturate, WheelLimits | TracedLimits):
+        if self.saturate is not None and not isinstance(self.saturate, TracedLimits):
             raise ValueError(
                 f"Disturbance: saturate={_checks.describe(self.saturate)} must be a jaxbeam.WheelLimits or None"
             )
-        if self.saturate is not None:
-            object.__setattr__(self, "saturate", TracedLimits.of(self.saturate))
         shapes = {
             "wheel_radius_scale": "a scalar or shape (n, 2) (one per wheel)",
             "radius_noise": "a scalar (a fraction of the radius)",
@@ -230,6 +231,7 @@ def reference(formation: Formation, motion: Motion, dt: float = 0.01, *, n_steps
     _check_motion(motion)
     dt = _checks.positive("dt", dt, "the controller's time step in seconds")
     n_steps = motion.n_steps(dt) if n_steps is None else count("n_steps", n_steps)
+    check_horizon(motion, dt, n_steps)
     return _reference(formation, motion, dt, n_steps)
 
 
@@ -245,8 +247,11 @@ def plant_step(formation: Formation, pose, beta_f, applied, dt):
     Returns:
         ``(pose, beta_f, slip)`` at t + dt, and the FK slip residual at the start (m/s).
     """
+    _check_formation(formation)
     n = formation.n_robots
     pose, beta_f, applied = _checks.shapes(pose=(pose, (3,)), beta_f=(beta_f, (n,)), applied=(applied, (n, 2)))
+    if not isinstance(dt, jax.core.Tracer):
+        dt = _checks.positive("dt", dt, "the step in seconds")
     return _plant_step(formation, pose, beta_f, applied, dt)
 
 
@@ -435,6 +440,7 @@ def lqr(
     _check_motion(motion)
     dt = _checks.positive("dt", dt, "the controller's time step in seconds")
     n_steps = motion.n_steps(dt) if n_steps is None else count("n_steps", n_steps)
+    check_horizon(motion, dt, n_steps)
     n = formation.n_robots
     tol = DEFAULT_TOLERANCES
     q_default = jnp.array([tol["position"]] * 2 + [tol["heading"]] + [tol["beta"]] * n) ** -2.0
@@ -539,7 +545,7 @@ def _summary_init(dtype):
 
 
 def _summary_fold(acc: _Summary, s: _Sample, _=None) -> _Summary:
-    finite = jnp.isfinite(s.error) & jnp.all(jnp.isfinite(s.beta_error)) & jnp.all(jnp.isfinite(s.command))
+    finite = _finite(s)
     return _Summary(
         jnp.maximum(acc.max_error, s.error),
         s.error,
@@ -588,7 +594,7 @@ def _run(formation, controller, disturbance: Disturbance, key, *, fold):
         )
         return (pose_next, beta_next, motor), sample
 
-    carry = (pose0, beta0, ref.feedforward[0])
+    carry = (pose0, beta0, ref.wheel_rates[0])  # the motors start at the reference's rates (at rest: zero)
     ks = jnp.arange(ref.t.shape[0])
     if fold:
         return scan_samples(
@@ -602,31 +608,60 @@ _run_stacked = jax.jit(lambda f, c, d, k: _run(f, c, d, k, fold=False))
 _run_folded = jax.jit(jax.vmap(lambda f, c, d, k: _run(f, c, d, k, fold=True), in_axes=(None, None, None, 0)))
 
 
-def _controller_for(formation, motion, controller, dt, n_steps):
+def _controller_for(formation, motion, controller, dt, n_steps, *, batched=False):
     """The controller to run: ``controller`` (checked against dt and the motion), or open loop for None."""
     if controller is None:
+        if batched:
+            return jax.vmap(lambda f: _FeedForward(_reference(f, motion, dt, n_steps), dt))(formation)
         return _FeedForward(_reference(formation, motion, dt, n_steps), dt)
     if not isinstance(controller, (LQR, Kanayama, _FeedForward)):
         raise ValueError(
             f"controller={_checks.describe(controller)} must be None (open loop), jb.control.lqr(...) or "
             "jb.control.kanayama(...)"
         )
+    ref = controller.reference
+    if ref.t.ndim != (2 if batched else 1):
+        raise ValueError(
+            "controller is for a batch of formations but formation is one (index it: jax.tree.map(lambda x: x[i], "
+            "controller))"
+            if ref.t.ndim > 1
+            else "controller is for one formation but formation is a batch; build it with jb.control.lqr(batch, ...)"
+        )
+    if batched and ref.t.shape[0] != formation.batch_shape[0]:
+        raise ValueError(f"controller has {ref.t.shape[0]} formations but formation has {formation.batch_shape[0]}")
     if not math.isclose(controller.dt, dt, rel_tol=1e-12):
         raise ValueError(f"controller was built for dt={controller.dt} but dt={dt}; build it with the same dt")
-    steps = controller.reference.t.shape[-1] - 1
+    steps = ref.t.shape[-1] - 1
     if steps != n_steps:
         raise ValueError(
             f"controller covers {steps} steps but the motion needs {n_steps} at dt={dt}; build the controller for "
             "this motion (jb.control.lqr(f, motion, dt))"
         )
+    if not _is_traced(ref.pose, motion):  # the same beam motion: its poses at the reference's times, its facing
+        end_beta = np.asarray(ref.beta_f[..., -1, :])
+        facing = "backward" if np.all(np.abs(end_beta - np.pi) < 1e-9) else "forward"  # a backward one ends at π
+        if facing != motion.facing:
+            raise ValueError(
+                f"controller was built for a motion facing {facing!r} but motion faces {motion.facing!r}; build it "
+                "for this motion (jb.control.lqr(f, motion, dt))"
+            )
+        pose = np.asarray(motion.pose_twist(ref.t[0] if batched else ref.t)[0])
+        ref_pose = np.asarray(ref.pose[0] if batched else ref.pose)
+        if not np.allclose(pose, ref_pose, rtol=0, atol=1e-9):
+            raise ValueError(
+                "controller was built for another motion (its reference poses differ from motion's by up to "
+                f"{np.max(np.abs(pose - ref_pose)):.3g}); build it for this motion (jb.control.lqr(f, motion, dt))"
+            )
     return controller
 
 
 def _check_key(key):
-    if not isinstance(key, jax.Array) or not (
-        jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key) or (key.dtype == jnp.uint32 and key.shape[-1:] == (2,))
-    ):
-        raise ValueError(f"key={_checks.describe(key)} must be a JAX random key (jax.random.key(seed))")
+    typed = isinstance(key, jax.Array) and jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key)
+    raw = isinstance(key, jax.Array) and key.dtype == jnp.uint32
+    if not (typed and key.shape == () or raw and key.shape == (2,)):
+        raise ValueError(
+            f"key={_checks.describe(key)} must be one JAX random key (jax.random.key(seed)), not a batch of keys"
+        )
     return key
 
 
@@ -638,8 +673,13 @@ def _check_disturbance(disturbance, n):
     return disturbance
 
 
+def _finite(s: _Sample):
+    """Whether a sample (or all of a stack of them) is finite: the one test of a run that went non-finite."""
+    return jnp.all(jnp.isfinite(s.error)) & jnp.all(jnp.isfinite(s.beta_error)) & jnp.all(jnp.isfinite(s.command))
+
+
 def _finish(s: _Sample, ref: Reference) -> ClosedLoop:
-    finite = jnp.all(jnp.isfinite(s.error)) & jnp.all(jnp.isfinite(s.beta_error))
+    finite = _finite(s)
     max_beta = jnp.max(jnp.abs(s.beta_error))
     return ClosedLoop(
         **{name: getattr(s, name) for name in _Sample.__dataclass_fields__},
@@ -702,12 +742,17 @@ class MonteCarlo:
     jackknife: jax.Array
 
     def quantiles(self, q=(0.5, 0.9, 0.99)) -> dict[str, np.ndarray]:
-        """Quantiles ``q`` of each summary over the runs (last axis): {name: array (len(q),) or (B, len(q))}."""
+        """Empirical quantiles ``q`` of each summary over the runs (last axis; the smallest value with at least a
+        fraction q of the runs at or below it): {name: array (len(q),) or (B, len(q))}. A run that went non-finite
+        counts as the worst in ``max_error`` (inf) and is left out of the others (NaN there)."""
         q = np.asarray(q, float)
         if q.ndim != 1 or np.any((q < 0) | (q > 1)):
             raise ValueError(f"q={q.tolist()} must be quantiles in [0, 1]")
         names = ("max_error", "final_error", "peak_wheel_rate", "max_beta_error", "max_slip")
-        return {name: np.moveaxis(np.quantile(np.asarray(getattr(self, name)), q, axis=-1), 0, -1) for name in names}
+        return {  # empirical quantiles (no interpolation): a lost run (max_error inf) is the worst; NaNs are left out
+            name: np.moveaxis(np.nanquantile(np.asarray(getattr(self, name)), q, axis=-1, method="inverted_cdf"), 0, -1)
+            for name in names
+        }
 
     def jackknife_rate(self):
         """The fraction of runs that jackknifed (per formation for a batch)."""
@@ -750,29 +795,24 @@ def monte_carlo(
     _check_motion(motion)
     n = count("n", n)
     key = _check_key(jax.random.key(0) if key is None else key)
+    if controller is not None and not isinstance(controller, (LQR, Kanayama)):
+        raise ValueError(
+            f"controller={_checks.describe(controller)} must be None (open loop), jb.control.lqr(...) or "
+            "jb.control.kanayama(...)"
+        )
     if dt is None:
         dt = 0.01 if controller is None else controller.dt
     dt = _checks.positive("dt", dt, "the controller's time step in seconds")
     steps = motion.n_steps(dt)
     disturbance = _check_disturbance(disturbance, formation.n_robots)
-    chunk = n if chunk_size is None else count("chunk_size", chunk_size)
+    chunk = min(n, count("chunk_size", chunk_size) if chunk_size is not None else n)
     devices = list(jax.devices() if devices is None else devices)
+    if not devices:
+        raise ValueError("devices=[] is empty; give the devices to run on (default: jax.devices())")
     chunk = math.ceil(chunk / len(devices)) * len(devices)
     keys = jax.random.split(key, n)
     batched = bool(formation.batch_shape)
-
-    def controllers():
-        if batched:
-            if controller is None:
-                return jax.vmap(lambda f: _FeedForward(_reference(f, motion, dt, steps), dt))(formation)
-            if jnp.shape(controller.reference.t)[:1] != formation.batch_shape:
-                raise ValueError("controller must be batched like formation (jb.control.lqr on the same batch)")
-            return controller
-        return _controller_for(formation, motion, controller, dt, steps)
-
-    ctrl = controllers()
-    if batched:
-        _controller_for(jax.tree.map(lambda x: x[0], formation), motion, jax.tree.map(lambda x: x[0], ctrl), dt, steps)
+    ctrl = _controller_for(formation, motion, controller, dt, steps, batched=batched)
     mesh = jax.sharding.Mesh(np.array(devices), ("runs",)) if len(devices) > 1 else None
     outputs = []
     for start in range(0, n, chunk):
@@ -780,6 +820,8 @@ def monte_carlo(
         part = keys[np.arange(start, start + chunk).clip(max=n - 1)]  # the last chunk padded by its end
         if mesh is not None:
             part = jax.device_put(part, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("runs")))
+        else:
+            part = jax.device_put(part, devices[0])
         if batched:
             out = jax.vmap(_run_folded, in_axes=(0, 0, None, None))(formation, ctrl, disturbance, part)
         else:

@@ -442,7 +442,7 @@ def tracking_error(runs, *, ax=None, style=None, title=None, log: bool = True):
 
     Args:
         runs: ``{label: run}`` of :class:`~jaxbeam.control.ClosedLoop` results (e.g. ``{"open loop": a, "LQR":
-            b}``); each line ends with a dot at its last finite value, a cross where the run jackknifed.
+            b}``); a cross marks where a run jackknifed (|β_f − β_f,ref| > 90°) or went non-finite.
         log: a logarithmic error axis (default; errors span mm to m). ax, style: as for :func:`trajectory`.
         title: default "Tracking error of M" ("" for none).
 
@@ -457,11 +457,15 @@ def tracking_error(runs, *, ax=None, style=None, title=None, log: bool = True):
             t, error = _field(run, "t", "tracking_error"), _field(run, "error", "tracking_error")
             if t.ndim != 1 or error.shape != t.shape:
                 raise ValueError(f"tracking_error: run {label!r} is a batch; give single runs (one per label)")
-            error = np.where(np.isfinite(error), error, np.nan)
-            (line,) = ax.plot(t, error, label=f"{label}: max {_length(np.nanmax(error))}")
-            jack = np.abs(_field(run, "beta_error", "tracking_error")).max(-1) > np.pi / 2
-            if jack.any():
-                k = int(np.argmax(jack))
+            finite = np.isfinite(error)
+            error = np.where(finite, error, np.nan)
+            peak = _length(np.max(error[finite])) if finite.any() else "non-finite"
+            (line,) = ax.plot(t, error, label=f"{label}: max {peak}")
+            beta_error = _field(run, "beta_error", "tracking_error")
+            lost = ~(np.abs(beta_error).max(-1) <= np.pi / 2) | ~finite  # jackknifed or non-finite (NaN included)
+            if lost.any():
+                k = int(np.argmax(lost))
+                k = max((i for i in range(k + 1) if finite[i]), default=k)  # the last finite sample up to there
                 ax.plot(t[k], error[k], "x", color=line.get_color(), ms=8, label=f"{label}: jackknife at {t[k]:.1f} s")
         if log:
             ax.set_yscale("log")

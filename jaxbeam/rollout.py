@@ -254,6 +254,17 @@ def streamed(formation, motion, beta_f0, dt, n_steps, integrator, fold, init, *,
     return scan_samples(formation, y0, advance, ks, dt, integrator, emulator=True, fold=fold, init=init)
 
 
+def check_horizon(motion: Motion, dt: float, n_steps: int) -> None:
+    """A backward-facing motion's junction angles are pinned to π at t = n_steps·dt, so the steps must reach the
+    motion's end (ValueError otherwise: pinned mid-manoeuvre, the reference would be wrong)."""
+    if motion.facing == "backward" and n_steps * dt < motion.duration - 1e-9:
+        raise ValueError(
+            f"n_steps={n_steps} at dt={dt} ends at {n_steps * dt:g} s, before the motion's end at "
+            f"{motion.duration:g} s: a backward-facing motion's junction angles are integrated from its end; give "
+            f"n_steps >= {motion.n_steps(dt)} (or leave it out)"
+        )
+
+
 def initial_angles(formation: Formation, beta_f0, motion: Motion | None = None):
     """β_f(0) (n,) checked, default zeros (robots along the beam), in the formation's float dtype.
 
@@ -321,6 +332,7 @@ def rollout(
         )
     integrator = resolve(integrator)
     n_steps = motion.n_steps(dt) if n_steps is None else count("n_steps", n_steps)
+    check_horizon(motion, dt, n_steps)
     beta_f0 = initial_angles(formation, beta_f0, motion)
     if limits is not None and not isinstance(limits, WheelLimits):
         raise ValueError(f"limits={_checks.describe(limits)} must be a jaxbeam.WheelLimits or None")

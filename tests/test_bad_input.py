@@ -48,6 +48,10 @@ def _lqr():
     return ctl.lqr(F, MOTION, 0.1)
 
 
+def _lqr_batch():
+    return ctl.lqr(BATCH, MOTION, 0.1)
+
+
 def _closed(**kwargs):
     args = {"formation": F, "motion": MOTION, "controller": _lqr(), "dt": 0.1, **kwargs}
     return ctl.closed_loop(**args)
@@ -371,12 +375,25 @@ def _rows():
         ("kanayama gain", lambda: ctl.kanayama(F, MOTION, 0.1, k_y=-1.0), ValueError, "k_y=-1.0"),
         ("closed_loop controller", lambda: _closed(controller="lqr"), ValueError, "controller='lqr'"),
         ("closed_loop dt", lambda: _closed(dt=0.05), ValueError, "built for dt=0.1 but dt=0.05"),
-        ("closed_loop key", lambda: _closed(key=3), ValueError, "key=3 must be a JAX random key"),
+        ("closed_loop key", lambda: _closed(key=3), ValueError, "key=3 must be one JAX random key"),
         ("closed_loop batch", lambda: _closed(formation=BATCH), ValueError, "formation is a batch"),
         ("closed_loop other motion", lambda: _closed(motion=BACKWARD, n_steps=3), ValueError, "covers .* steps"),
         ("monte_carlo n", lambda: ctl.monte_carlo(F, MOTION, None, n=0), ValueError, "n=0"),
-        ("monte_carlo batch ctrl", lambda: ctl.monte_carlo(BATCH, MOTION, _lqr(), n=1), ValueError, "batched like"),
+        (
+            "monte_carlo batch ctrl",
+            lambda: ctl.monte_carlo(BATCH, MOTION, _lqr(), n=1),
+            ValueError,
+            "for one formation",
+        ),
         ("mc quantiles", lambda: _mc().quantiles((0.5, 2.0)), ValueError, r"q=\[0.5, 2.0\]"),
+        ("closed_loop facing", lambda: _closed(motion=BACKWARD), ValueError, "facing 'forward' but motion faces"),
+        ("closed_loop batched ctrl", lambda: _closed(controller=_lqr_batch()), ValueError, "batch of formations"),
+        ("closed_loop keys", lambda: _closed(key=jax.random.split(jax.random.key(0))), ValueError, "one JAX random"),
+        ("monte_carlo controller", lambda: ctl.monte_carlo(F, MOTION, "lqr", n=1), ValueError, "controller='lqr'"),
+        ("monte_carlo devices", lambda: ctl.monte_carlo(F, MOTION, None, n=1, devices=[]), ValueError, r"devices=\[\]"),
+        ("backward n_steps short", lambda: jb.rollout(F, BACKWARD, 0.1, n_steps=3), ValueError, "n_steps=3 at dt"),
+        ("plant_step dt", lambda: ctl.plant_step(F, z3, z2, z22, 0.0), ValueError, "dt=0.0"),
+        ("plant_step batch", lambda: ctl.plant_step(BATCH, z3, z2, z22, 0.1), ValueError, "formation is a batch"),
     ]
 
 

@@ -247,7 +247,7 @@ def test_export_commands_writes_csv_and_reports_the_hold_drift(tmp_path, config)
         (["simulate"], "this is not toml", "invalid TOML"),
         (["simulate", "--path", "missing.csv"], "", "path file 'missing.csv' does not exist"),
         (["control", "--runs", "-1"], "", "--runs -1 is invalid: give a whole number >= 0"),
-        (["control", "--radius-error", "1.5"], "", "--radius-error 1.5 is invalid: give a fraction >= 0 and < 1"),
+        (["control", "--radius-error", "1.5"], "", "--radius-error 1.5 is invalid: give a fraction > -1 and < 1"),
         (["control", "--rate-noise", "nan"], "", "--rate-noise nan is invalid: give a standard deviation >= 0"),
     ],
 )

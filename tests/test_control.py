@@ -144,7 +144,7 @@ def test_monte_carlo_equals_a_loop_of_closed_loop_over_the_same_keys(readme):
     assert len(np.unique(np.asarray(mc.max_error))) == 64  # every run draws its own noise
     assert not np.any(np.asarray(mc.jackknife)) and float(np.max(mc.max_error)) <= 0.01
     q = mc.quantiles((0.5, 1.0))
-    np.testing.assert_allclose(q["max_error"][1], np.max(mc.max_error))
+    np.testing.assert_allclose(q["max_error"], [np.sort(mc.max_error)[31], np.max(mc.max_error)])
 
 
 def test_saturation_clips_the_motors_and_the_offset_is_corrected(forward):
@@ -168,18 +168,18 @@ def test_saturation_clips_the_motors_and_the_offset_is_corrected(forward):
 
 
 def test_monte_carlo_over_a_batch_of_formations_uses_common_keys(readme):
-    """Three hitch offsets on the default course (as in notebook 06): row i of the batch is formation i's own
-    runs, key for key."""
+    """Three hitch offsets on the default course: row i of the batch is formation i's own runs, key for key, also
+    in the padded last chunk."""
     f, motion, ctrl, noisy = (readme[k] for k in ("f", "motion", "ctrl", "noisy"))
     fs = jb.stack([jb.Formation(hitch_offset=h) for h in (0.05, 0.1, 0.2)])
     ctrls = control.lqr(fs, motion, dt=0.01)
     scale = float(np.max(np.abs(ctrl.gains)))
     np.testing.assert_allclose(ctrls.gains[1], ctrl.gains, atol=1e-9 * scale)  # hitch_offset 0.1 is the default
     key = jax.random.key(2)
-    mc = control.monte_carlo(fs, motion, ctrls, noisy, n=8, key=key, chunk_size=4)  # two chunks of four
-    assert mc.max_error.shape == (3, 8) and mc.jackknife.shape == (3, 8)
-    for j in (0, 7):
-        run = control.closed_loop(f, motion, ctrl, noisy, dt=0.01, key=jax.random.split(key, 8)[j])
+    mc = control.monte_carlo(fs, motion, ctrls, noisy, n=6, key=key, chunk_size=4)  # 4 + 2 padded to 4
+    assert mc.max_error.shape == (3, 6) and mc.jackknife.shape == (3, 6)
+    for j in (0, 5):
+        run = control.closed_loop(f, motion, ctrl, noisy, dt=0.01, key=jax.random.split(key, 6)[j])
         np.testing.assert_allclose(mc.max_error[1, j], run.max_error, rtol=1e-10)
         np.testing.assert_allclose(mc.final_error[1, j], run.final_error, rtol=1e-10)
     assert not np.array_equal(mc.max_error[0], mc.max_error[2])  # the geometries differ, the keys do not
@@ -217,3 +217,26 @@ def test_closed_loop_vmaps_over_keys(readme):
     keys = jax.random.split(jax.random.key(1), 64)[:2]
     batched = jax.vmap(lambda k: control.closed_loop(f, motion, ctrl, noisy, 0.01, k).max_error)(keys)
     np.testing.assert_allclose(batched, mc.max_error[:2], rtol=1e-10)
+
+
+def test_measurement_noise_reaches_the_controller_not_the_plant(forward):
+    f, motion, _, dist, _, drift = forward
+    sensed = control.Disturbance(dist.wheel_radius_scale, pose_noise=0.01, beta_noise=0.01)
+    blind = control.closed_loop(f, motion, None, sensed, dt=0.01, key=jax.random.key(4))  # open loop ignores them
+    np.testing.assert_array_equal(blind.pose, drift.pose)
+
+
+def test_monte_carlo_summaries_of_runs_that_went_non_finite():
+    inf, nan = np.inf, np.nan
+    mc = control.MonteCarlo(
+        jnp.array([1e-3, 2e-3, inf]),
+        jnp.array([1e-4, 2e-4, nan]),
+        jnp.array([5.0, 6.0, nan]),
+        jnp.array([0.01, 0.02, nan]),
+        jnp.array([0.1, 0.2, nan]),
+        jnp.array([False, False, True]),
+    )
+    q = mc.quantiles((0.5, 1.0))
+    assert q["max_error"][1] == inf  # the lost run is the worst
+    np.testing.assert_allclose(q["final_error"], [1e-4, 2e-4])  # the others: over the runs that have values
+    assert mc.jackknife_rate() == pytest.approx(1 / 3)
