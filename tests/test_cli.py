@@ -330,11 +330,11 @@ def test_path_file_replaces_the_track_fitted_or_filleted(tmp_path, config):
     assert float(jb.track_from_file(samples)[0].length) == pytest.approx(float(track.length), abs=1e-3)
 
 
-def test_control_writes_figures_and_a_summary_that_holds_the_reference(tmp_path, config):
+def test_control_writes_figures_and_a_summary_that_holds_the_reference(tmp_path):
     """`jaxbeam control --reverse`: the closed loop follows the reverse reference the open loop loses; the Monte
     Carlo runs are in the CSV and the JSON, the figures are written."""
     out = tmp_path / "ctl"
-    argv = ["control", "--config", str(config), "--reverse", "--runs", "3", "--rate-noise", "0.2", "--dpi", "40"]
+    argv = ["control", "--reverse", "--runs", "3", "--rate-noise", "0.2", "--dpi", "40"]  # the paper's course
     code, text, err = _run([*argv, "--quiet", "--out", str(out)])
     assert code == 0, err
     summary = _strict_json((out / "control.json").read_text())
