@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam import _checks, integrators
+from jaxbeam._numerics import safe_norm
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.dh import axle_poses
 from jaxbeam.formation import Formation
@@ -588,7 +589,7 @@ def _run(formation, controller, disturbance: Disturbance, key, *, fold):
         applied = scale * motor
         pose_next, beta_next, slip = _plant_step(formation, pose, beta_f, applied, dt)
         beta_error = _wrap(beta_f - ref.beta_f[k])
-        error = jnp.sqrt(jnp.sum((pose[:2] - ref.pose[k, :2]) ** 2))
+        error = safe_norm(pose[:2] - ref.pose[k, :2])  # NaN-free gradient at zero error
         sample = _Sample(
             ref.t[k], pose, beta_f, command, applied, error, _wrap(pose[2] - ref.pose[k, 2]), beta_error, slip
         )
