@@ -481,11 +481,11 @@ def kanayama(
         n_steps: steps (default: cover ``motion.duration``).
     """
     _check_formation(formation)
-    ref = reference(formation, motion, dt, n_steps=n_steps)
-    gains = {
+    gains = {  # checked before the reference is rolled out: a mistake costs no rollout
         name: _checks.positive(name, v, "a feedback gain")
         for name, v in (("k_x", k_x), ("k_y", k_y), ("k_theta", k_theta))
     }
+    ref = reference(formation, motion, dt, n_steps=n_steps)
     dtype = ref.pose.dtype
     return Kanayama(ref, *(jnp.asarray(g, dtype) for g in gains.values()), float(dt))
 
