@@ -28,6 +28,33 @@ def time_jitted(fn, *args, repeats: int = 7, number: int = 5):
     return compile_s, first_s, best
 
 
+def time_side_by_side(fns: dict, *args, rounds: int = 15, number: int = 5) -> dict:
+    """Compiles each jitted function of ``fns`` on ``args``, then times them in alternation.
+
+    The machine's load drifts, so the functions take turns round after round and each keeps its best round: a
+    ratio of two such minima compares the two under the same conditions.
+
+    Returns:
+        ``{name: {"compile_s", "first_call_s", "run_s"}}`` with ``run_s`` the best mean over ``number`` calls.
+    """
+    compiled, out = {}, {}
+    for name, fn in fns.items():
+        t0 = time.perf_counter()
+        compiled[name] = fn.lower(*args).compile()
+        compile_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled[name](*args))
+        out[name] = {"compile_s": compile_s, "first_call_s": time.perf_counter() - t0, "run_s": float("inf")}
+    for _ in range(rounds):
+        for name, fn in compiled.items():
+            t0 = time.perf_counter()
+            for _ in range(number):
+                result = fn(*args)
+            jax.block_until_ready(result)
+            out[name]["run_s"] = min(out[name]["run_s"], (time.perf_counter() - t0) / number)
+    return out
+
+
 def device_info() -> dict:
     d = jax.devices()[0]
     return {

@@ -1,58 +1,93 @@
-"""IK throughput: autodiff DH model vs the paper's closed form (eqs 39–44), same process, jit(vmap).
+"""IK and FK throughput: the autodiff DH model vs the paper's closed forms (eqs 39–44, 25–29), jit(vmap).
 
-Run: ``python benchmarks/kinematics.py [--batch 4096] [--x64]``. Prints JSON.
+Both dtypes: float32 here and float64 in a subprocess (``jax_enable_x64`` must be set before JAX starts). Within
+one dtype the autodiff and closed-form programs run side by side in one process, taking turns round after round
+(:func:`_common.time_side_by_side`), so their ratio compares them under the same load. Compile time is reported
+apart from run time.
+
+Run: ``python benchmarks/kinematics.py [--batch 4096] [--out docs/benchmark_kinematics.json]``. Prints JSON.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
+import sys
 import time
+from pathlib import Path
 
-import jax
-import jax.numpy as jnp
-import numpy as np
-from _common import device_info, emit, time_jitted
+TARGETS = {"ik_ratio_min": 0.8, "fk_ratio_min": 0.6}
+
+
+def measure(batch: int) -> dict:
+    """One dtype (whatever ``jax_enable_x64`` is in this process): throughput, ratios, agreement."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    from _common import device_info, time_side_by_side
+
+    import jaxbeam as jb
+
+    rng = np.random.default_rng(0)
+    f = jb.Formation()
+    pose = jnp.asarray(rng.uniform(-1, 1, (batch, 3)))
+    beta_f = jnp.asarray(rng.uniform(-1, 1, (batch, 2)))
+    twist = jnp.asarray(rng.uniform(-1, 1, (batch, 3)))
+    results = {"batch": batch, **device_info()}
+    t0 = time.perf_counter()
+    ik = jax.jit(jax.vmap(jb.inverse_kinematics, in_axes=(None, 0, 0, 0)))
+    wheel_rates, _ = jax.block_until_ready(ik(f, pose, beta_f, twist))
+    results["ik_first_call_s"] = time.perf_counter() - t0
+    for kind, (autodiff, closed_form), arg in (
+        ("ik", (jb.inverse_kinematics, jb.paper.inverse_kinematics), twist),
+        ("fk", (jb.forward_kinematics, jb.paper.forward_kinematics), wheel_rates),
+    ):
+        fns = {
+            "autodiff": jax.jit(jax.vmap(autodiff, in_axes=(None, 0, 0, 0))),
+            "closed_form": jax.jit(jax.vmap(closed_form, in_axes=(None, 0, 0, 0))),
+        }
+        timing = time_side_by_side(fns, f, pose, beta_f, arg)
+        for row in timing.values():
+            row["evals_per_s"] = batch / row["run_s"]
+        a, b = (fns[k](f, pose, beta_f, arg) for k in ("autodiff", "closed_form"))
+        n_compared = 2  # IK: (wheel rates, β̇_f); FK: (twist, β̇_f) — the closed form has no residual
+        pairs = zip(a[:n_compared], b[:n_compared], strict=True)
+        timing["max_abs_difference"] = max(float(jnp.max(jnp.abs(x - y))) for x, y in pairs)
+        timing["ratio_autodiff_over_closed_form"] = (
+            timing["autodiff"]["evals_per_s"] / timing["closed_form"]["evals_per_s"]
+        )
+        timing["target_ratio_min"] = TARGETS[f"{kind}_ratio_min"]
+        results[kind] = timing
+    return results
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--batch", type=int, default=4096)
-    parser.add_argument("--x64", action="store_true", help="float64 (default float32)")
+    parser.add_argument("--one-dtype", choices=("float32", "float64"), help=argparse.SUPPRESS)
+    parser.add_argument("--out", type=Path, help="also write the JSON here")
     args = parser.parse_args(argv)
-    jax.config.update("jax_enable_x64", args.x64)
-    import jaxbeam as jb
+    if args.one_dtype:
+        import jax
 
-    rng = np.random.default_rng(0)
-    b = args.batch
-    f = jb.Formation()
-    pose = jnp.asarray(rng.uniform(-1, 1, (b, 3)))
-    beta_f = jnp.asarray(rng.uniform(-1, 1, (b, 2)))
-    twist = jnp.asarray(rng.uniform(-1, 1, (b, 3)))
-    results = {"benchmark": "inverse_kinematics", "batch": b, **device_info()}
-    t0 = time.perf_counter()
-    first_ad = jax.jit(jax.vmap(jb.inverse_kinematics, in_axes=(None, 0, 0, 0)))
-    jax.block_until_ready(first_ad(f, pose, beta_f, twist))
-    results["autodiff_first_call_s"] = time.perf_counter() - t0
-    for name, fn in (("autodiff", jb.inverse_kinematics), ("closed_form", jb.paper.inverse_kinematics)):
-        jitted = jax.jit(jax.vmap(fn, in_axes=(None, 0, 0, 0)))
-        compile_s, first_s, run_s = time_jitted(jitted, f, pose, beta_f, twist)
-        results[name] = {"compile_s": compile_s, "run_s": run_s, "evals_per_s": b / run_s}
-    w_ad, _ = jax.jit(jax.vmap(jb.inverse_kinematics, in_axes=(None, 0, 0, 0)))(f, pose, beta_f, twist)
-    w_cf, _ = jax.jit(jax.vmap(jb.paper.inverse_kinematics, in_axes=(None, 0, 0, 0)))(f, pose, beta_f, twist)
-    results["max_abs_difference"] = float(jnp.max(jnp.abs(w_ad - w_cf)))
-    results["ratio_autodiff_over_closed_form"] = (
-        results["autodiff"]["evals_per_s"] / results["closed_form"]["evals_per_s"]
+        jax.config.update("jax_enable_x64", args.one_dtype == "float64")
+        print(json.dumps(measure(args.batch)))
+        return
+    results = {"benchmark": "kinematics", "batch": args.batch, "targets": TARGETS}
+    for dtype in ("float32", "float64"):
+        cmd = [sys.executable, __file__, "--batch", str(args.batch), "--one-dtype", dtype]
+        out = subprocess.run(cmd, capture_output=True, text=True, check=True, cwd=Path(__file__).parent)
+        results[dtype] = json.loads(out.stdout.strip().splitlines()[-1])
+    results["meets_targets"] = all(
+        results[d][k]["ratio_autodiff_over_closed_form"] >= TARGETS[f"{k}_ratio_min"]
+        for d in ("float32", "float64")
+        for k in ("ik", "fk")
     )
-    wheel_rates = w_ad
-    for name, fn in (("fk_autodiff", jb.forward_kinematics), ("fk_closed_form", jb.paper.forward_kinematics)):
-        jitted = jax.jit(jax.vmap(fn, in_axes=(None, 0, 0, 0)))
-        compile_s, first_s, run_s = time_jitted(jitted, f, pose, beta_f, wheel_rates)
-        results[name] = {"compile_s": compile_s, "run_s": run_s, "evals_per_s": b / run_s}
-    results["fk_ratio_autodiff_over_closed_form"] = (
-        results["fk_autodiff"]["evals_per_s"] / results["fk_closed_form"]["evals_per_s"]
-    )
-    results["targets"] = {"ratio_min": 0.5, "first_call_max_s": 2.0}
-    emit(results)
+    text = json.dumps(results, indent=2, sort_keys=True)
+    print(text)
+    if args.out:
+        args.out.write_text(text + "\n")
 
 
 if __name__ == "__main__":

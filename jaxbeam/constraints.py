@@ -24,33 +24,84 @@ from jaxbeam import _checks
 from jaxbeam.dh import apply, contact_points, contact_vector, robot_chain
 from jaxbeam.formation import Formation
 
-__all__ = ["VelocityBasis", "constraint_matrix", "contact_rates", "slip_velocities", "velocity_basis"]
+__all__ = [
+    "ContactColumns",
+    "VelocityBasis",
+    "constraint_matrix",
+    "contact_columns",
+    "slip_velocities",
+    "velocity_basis",
+]
 
 
 def _planar_contacts(formation, pose, beta_f, wheel_angles, material_angles):
     return contact_points(formation, pose, beta_f, wheel_angles, material_angles)[..., :2]
 
 
-def contact_rates(formation: Formation, pose, beta_f):
-    """Linearises the contact points at (pose, β_f) and returns the map from rates to contact velocities.
+class ContactColumns(NamedTuple):
+    """World (x, y) velocity of every wheel's material contact point per unit generalised rate.
 
-    The returned ``push(twist, beta_f_dot, wheel_rates) -> (vx, vy)`` gives the world x and y velocity of
-    every wheel's material contact point, each an array (n, 2), by forward-mode AD of the DH chain. The
-    wheel angles do not matter (the contact of a round wheel is always at its bottom) and are taken as 0.
-    Keeping x and y apart, and the tiny per-robot systems in plain arithmetic, lets XLA fuse everything.
+    Each field is a pair ``(vx, vy)`` of arrays (n, 2) (robot, wheel B/C); together they are the columns of
+    A(q) (eqs 21–24) without the structural zeros: a robot's contacts move only with its own β̇_if, a contact
+    only with its own α̇.
+
+    Attributes:
+        pose: three pairs, per unit ẋ_M, ẏ_M, φ̇ (m/s per m/s, m/s per rad/s).
+        junction: per unit β̇_if of the wheel's own robot, m/s per rad/s.
+        wheel: per unit α̇ of the wheel itself, m/s per rad/s.
+    """
+
+    pose: tuple
+    junction: tuple
+    wheel: tuple
+
+    def velocity(self, twist, beta_f_dot, wheel_rates):
+        """Contact velocities (vx, vy), each (n, 2), of the rates (twist (3,), β̇_f (n,), α̇ (n, 2))."""
+        beta_f_dot = jnp.asarray(beta_f_dot)[:, None]
+        return tuple(
+            sum(col[a] * twist[k] for k, col in enumerate(self.pose))
+            + self.junction[a] * beta_f_dot
+            + self.wheel[a] * wheel_rates
+            for a in range(2)
+        )
+
+
+def contact_columns(formation: Formation, pose, beta_f) -> ContactColumns:
+    """The contact-velocity columns of A(q) at (pose, β_f), by forward-mode AD of the DH chain.
+
+    One ``jax.jvp`` per kind of coordinate — x_M, y_M, φ, all β_if at once (a tangent of ones: each robot's
+    contacts depend only on its own β_if) and all α at once — each differentiating the chain in that coordinate
+    alone, so the other coordinates' tangents are symbolic zeros and the compiled program holds only the
+    arithmetic each column needs (a single linearisation pushed along unit vectors multiplies by those zeros).
+    The wheel angles do not matter (the contact of a round wheel is always at its bottom) and are taken as 0.
+
+    Args:
+        formation: one formation. pose: (x_M, y_M, φ), shape (3,). beta_f: β_if, shape (n,), rad.
+
+    Returns:
+        :class:`ContactColumns`, every entry an array (n, 2).
     """
     n = formation.n_robots
     dtype = jnp.result_type(pose, beta_f)
-    alpha = jnp.zeros((n, 2), dtype)
 
-    def chain(pose, beta_f, wheel_angles):
-        p = contact_vector(alpha, formation.wheel_radius)
-        for t in reversed(robot_chain(formation, pose, beta_f, wheel_angles)):
+    def chain(x, y, phi, beta_f, wheel_angles):
+        p = contact_vector(0.0, formation.wheel_radius)  # the material point at the bottom, ρ at α = 0
+        for t in reversed(robot_chain(formation, (x, y, phi), beta_f, wheel_angles)):
             p = apply(t, p)
         return tuple(jnp.broadcast_to(e, (n, 2)) for e in p[:2])
 
-    _, push = jax.linearize(chain, pose, beta_f, alpha)
-    return push
+    # α = 0 as a Python number keeps the wheel frame's literal zeros; only the wheel column needs it traced
+    coordinates = (pose[0], pose[1], pose[2], beta_f, 0.0)
+
+    def column(k):
+        at = jnp.zeros((n, 2), dtype) if k == 4 else coordinates[k]
+
+        def along(value):
+            return chain(*coordinates[:k], value, *coordinates[k + 1 :])
+
+        return jax.jvp(along, (at,), (jnp.ones_like(at),))[1]
+
+    return ContactColumns(tuple(column(k) for k in range(3)), column(3), column(4))
 
 
 def slip_velocities(formation: Formation, pose, beta_f, twist, beta_f_dot, wheel_rates, wheel_angles=None):
@@ -97,11 +148,10 @@ class VelocityBasis(NamedTuple):
 
 
 def velocity_basis(formation: Formation, pose, beta_f, *, pose_tangents=None) -> VelocityBasis:
-    """The columns of A(q) grouped by kind, from one linearisation pushed along the needed directions.
+    """The columns of A(q) grouped by kind, stacked as arrays (:func:`contact_columns` keeps them apart).
 
     Because each robot's contacts depend only on its own β_if and each contact only on its own α, one tangent
-    of ones gives all junction columns at once and another all wheel columns: 2 + (pose directions) JVPs
-    for any n.
+    of ones gives all junction columns at once and another all wheel columns: 5 JVPs for any n.
 
     Args:
         formation: the geometry. pose: (3,). beta_f: (n,).
@@ -112,14 +162,14 @@ def velocity_basis(formation: Formation, pose, beta_f, *, pose_tangents=None) ->
     """
     n = formation.n_robots
     (pose, beta_f) = _checks.shapes(pose=(pose, (3,)), beta_f=(beta_f, (n,)))
-    push = contact_rates(formation, pose, beta_f)
-    zero_pose, zero_beta, zero_alpha = jnp.zeros_like(pose), jnp.zeros_like(beta_f), jnp.zeros((n, 2), pose.dtype)
+    columns = contact_columns(formation, pose, beta_f)
     if pose_tangents is None:
         pose_tangents = jnp.eye(3, dtype=pose.dtype)
-    pose_cols = jnp.stack([jnp.stack(push(t, zero_beta, zero_alpha), -1) for t in pose_tangents], -1)
-    junction = jnp.stack(push(zero_pose, jnp.ones_like(beta_f), zero_alpha), -1)
-    wheel = jnp.stack(push(zero_pose, zero_beta, jnp.ones_like(zero_alpha)), -1)
-    return VelocityBasis(pose_cols, junction, wheel)
+    zero_beta, zero_alpha = jnp.zeros_like(beta_f), jnp.zeros((n, 2), pose.dtype)
+    pose_cols = jnp.stack(
+        [jnp.stack(columns.velocity(t, zero_beta, zero_alpha), -1) for t in jnp.asarray(pose_tangents)], -1
+    )
+    return VelocityBasis(pose_cols, jnp.stack(columns.junction, -1), jnp.stack(columns.wheel, -1))
 
 
 def constraint_matrix(formation: Formation, q) -> jax.Array:

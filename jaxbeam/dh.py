@@ -13,11 +13,14 @@ T_A1-C2 where T_A2-C2 is meant; here each robot's chain uses its own axle frame)
 
 from __future__ import annotations
 
+import math
 from functools import reduce
 
 import jax
 import jax.numpy as jnp
+from jax.custom_batching import custom_vmap
 
+from jaxbeam._numerics import computed_once
 from jaxbeam.formation import Formation
 
 __all__ = [
@@ -29,7 +32,9 @@ __all__ = [
     "beam_frame",
     "compose",
     "contact_points",
+    "chain_cos_sin",
     "contact_vector",
+    "cos_sin",
     "dh_transform",
     "hitch_frame",
     "wheel_frame",
@@ -77,9 +82,61 @@ def as_matrix(t: Transform) -> jax.Array:
     return jnp.stack(rows, -2)
 
 
-def _rot_z(theta, x, y, z) -> Transform:
-    c, s = jnp.cos(theta), jnp.sin(theta)
+def cos_sin(theta):
+    """(cos θ, sin θ); a Python number gives Python numbers, so a chain at a known angle (a wheel at α = 0) keeps
+    its literal zeros and ones and the compiled program skips them."""
+    if isinstance(theta, int | float):
+        return math.cos(theta), math.sin(theta)
+    return jnp.cos(theta), jnp.sin(theta)
+
+
+def _rotation(c, s, x, y, z) -> Transform:
     return ((c, -s, 0.0, x), (s, c, 0.0, y), (0.0, 0.0, 1.0, z), (0.0, 0.0, 0.0, 1.0))
+
+
+def _rot_z(theta, x, y, z) -> Transform:
+    return _rotation(*cos_sin(theta), x, y, z)
+
+
+@custom_vmap
+def _chain_cos_sin_values(phi, beta_f):
+    return cos_sin(phi), cos_sin(beta_f)
+
+
+@_chain_cos_sin_values.def_vmap
+def _chain_cos_sin_batched(axis_size, in_batched, phi, beta_f):
+    values = cos_sin(phi), cos_sin(beta_f)
+    if in_batched[0]:  # a batch of beam poses: every fused loop would recompute them per output element
+        values = computed_once(*values[0]), computed_once(*values[1])
+    phi_batched, beta_batched = in_batched
+    return values, ((phi_batched, phi_batched), (beta_batched, beta_batched))
+
+
+@jax.custom_jvp
+def chain_cos_sin(phi, beta_f):
+    """(cos φ, sin φ) and (cos β_if, sin β_if) for the chain of eqs 1–12, each computed once.
+
+    Under ``jax.vmap`` over beam poses (φ batched) the values are materialised
+    (:func:`jaxbeam._numerics.computed_once`): XLA's CPU compiler otherwise fuses the transcendentals into every
+    loop that reads them and evaluates them per (robot, wheel) element, which made a batch of kinematics several
+    times slower than the paper's closed form. With φ shared by the batch (a rollout over formations along one
+    motion) recomputing β's is cheaper than materialising it, and nothing changes. The JVP reuses the values
+    (d cos = −sin·dθ, d sin = cos·dθ) instead of evaluating new transcendentals.
+
+    Args:
+        phi: beam heading φ, rad, scalar. beta_f: junction angles β_if, rad, shape (n,) or broadcastable.
+
+    Returns:
+        ``((cos φ, sin φ), (cos β_f, sin β_f))``.
+    """
+    return _chain_cos_sin_values(phi, beta_f)
+
+
+@chain_cos_sin.defjvp
+def _chain_cos_sin_jvp(primals, tangents):
+    ((c_phi, s_phi), (c_beta, s_beta)) = values = chain_cos_sin(*primals)
+    d_phi, d_beta = tangents
+    return values, ((-s_phi * d_phi, c_phi * d_phi), (-s_beta * d_beta, c_beta * d_beta))
 
 
 def dh_transform(theta, d, a, alpha) -> Transform:
@@ -101,13 +158,19 @@ def dh_transform(theta, d, a, alpha) -> Transform:
     )
 
 
+def _unpack_pose(pose):
+    return pose if isinstance(pose, tuple) else (pose[..., 0], pose[..., 1], pose[..., 2])
+
+
 def beam_frame(pose, wheel_radius) -> Transform:
     """T_0-f, eq 1: the beam frame at M in the world; the beam lies at wheel-centre height r.
 
     Args:
-        pose: (x_M, y_M, φ), shape (3,), metres and rad. wheel_radius: r, metres.
+        pose: (x_M, y_M, φ), an array of shape (..., 3) or a tuple of three (so that a derivative in one of them
+            alone keeps the others' tangents symbolic zeros), metres and rad. wheel_radius: r, metres.
     """
-    return _rot_z(pose[..., 2], pose[..., 0], pose[..., 1], wheel_radius)
+    x, y, phi = _unpack_pose(pose)
+    return _rot_z(phi, x, y, wheel_radius)
 
 
 def hitch_frame(beta_f, attach) -> Transform:
@@ -142,22 +205,29 @@ def axle_poses(formation: Formation, pose, beta_f):
 
 def wheel_frame(alpha, lateral) -> Transform:
     """T_Ai-Bi / T_Ai-Ci, eqs 5–8: wheel centre at ``lateral`` (−l1 for B, +l1 for C), turned by α about the axle."""
-    c, s = jnp.cos(alpha), jnp.sin(alpha)
+    c, s = cos_sin(alpha)
     return ((s, c, 0.0, 0.0), (0.0, 0.0, 1.0, lateral), (c, -s, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
 
 
 def contact_vector(alpha, wheel_radius) -> tuple:
     """ρ_K / ρ_P, eqs 13–16: the wheel's floor contact in its wheel frame, (−r cos α, r sin α, 0, 1)."""
-    return (-wheel_radius * jnp.cos(alpha), wheel_radius * jnp.sin(alpha), 0.0, 1.0)
+    c, s = cos_sin(alpha)
+    return (-wheel_radius * c, wheel_radius * s, 0.0, 1.0)
 
 
 def robot_chain(formation: Formation, pose, beta_f, wheel_angles):
-    """The four transforms of eqs 9–12, with entries broadcasting over (robot, wheel) = (n, 2)."""
+    """The four transforms of eqs 9–12, with entries broadcasting over (robot, wheel) = (n, 2).
+
+    ``pose`` is an array (3,) or a tuple (x_M, y_M, φ) (see :func:`beam_frame`); ``wheel_angles`` (n, 2) or a
+    Python number for all wheels (0.0 keeps the wheel frames' literal zeros).
+    """
     l1 = formation.half_track
     lateral = jnp.stack([-l1, l1])  # column 0 = wheel B at −l1, column 1 = wheel C at +l1
+    x, y, phi = _unpack_pose(pose)
+    (c_phi, s_phi), (c_beta, s_beta) = chain_cos_sin(phi, beta_f)
     return (
-        beam_frame(pose, formation.wheel_radius),
-        hitch_frame(beta_f[:, None], formation.attach[:, None]),
+        _rotation(c_phi, s_phi, x, y, formation.wheel_radius),  # T_0-f, eq 1 (beam_frame)
+        _rotation(c_beta[:, None], s_beta[:, None], formation.attach[:, None], 0.0, 0.0),  # T_f-Hi (hitch_frame)
         axle_frame(formation.hitch_offset),
         wheel_frame(wheel_angles, lateral),
     )

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 
 from jaxbeam import _checks
 from jaxbeam._numerics import safe_sqrt
-from jaxbeam.constraints import contact_rates
+from jaxbeam.constraints import contact_columns
 from jaxbeam.formation import Formation
 
 __all__ = [
@@ -63,12 +63,11 @@ def inverse_kinematics(formation: Formation, pose, beta_f, twist):
 
 @jax.jit
 def _inverse_kinematics(formation, pose, beta_f, twist):
-    n = formation.n_robots
-    push = contact_rates(formation, pose, beta_f)
-    zero_beta, zero_alpha = jnp.zeros_like(beta_f), jnp.zeros((n, 2), pose.dtype)
-    bx, by = push(-twist, zero_beta, zero_alpha)  # what β̇ and α̇ must cancel at each contact, (n, 2) each
-    gx, gy = push(jnp.zeros_like(pose), jnp.ones_like(beta_f), zero_alpha)
-    ax, ay = push(jnp.zeros_like(pose), zero_beta, jnp.ones_like(zero_alpha))
+    columns = contact_columns(formation, pose, beta_f)
+    # what β̇ and α̇ must cancel at each contact, (n, 2) each
+    bx, by = (-sum(col[a] * twist[k] for k, col in enumerate(columns.pose)) for a in range(2))
+    gx, gy = columns.junction
+    ax, ay = columns.wheel
     aa = ax * ax + ay * ay
     g_perp, b_perp = gx * ay - gy * ax, bx * ay - by * ax  # components across each wheel's rolling direction
     num, den = g_perp * b_perp / aa, g_perp * g_perp / aa
@@ -127,24 +126,30 @@ def forward_kinematics(formation: Formation, pose, beta_f, wheel_rates):
     return _forward_kinematics(formation, pose, beta_f, wheel_rates)
 
 
+def _over_robots(v):
+    """Sum over the leading robot axis as a chain of adds (a reduction would end XLA's fused loop there)."""
+    return sum(v[i] for i in range(v.shape[0]))
+
+
 @jax.jit
 def _forward_kinematics(formation, pose, beta_f, wheel_rates):
-    push = contact_rates(formation, pose, beta_f)
-    zero_pose, zero_beta, zero_alpha = jnp.zeros_like(pose), jnp.zeros_like(beta_f), jnp.zeros_like(wheel_rates)
-    jac = [push(e, zero_beta, zero_alpha) for e in jnp.eye(3, dtype=pose.dtype)]  # per unit ẋ_M, ẏ_M, φ̇
-    g = push(zero_pose, jnp.ones_like(beta_f), zero_alpha)  # per unit β̇_if
-    c = push(zero_pose, zero_beta, wheel_rates)  # what the given wheel rates do
+    columns = contact_columns(formation, pose, beta_f)
+    jac, g = columns.pose, columns.junction  # per unit ẋ_M, ẏ_M, φ̇; per unit β̇_if
+    c = (columns.wheel[0] * wheel_rates, columns.wheel[1] * wheel_rates)  # what the given wheel rates do
     gg = _robot_dot(g, g)
     # Eliminate β̇_if per robot: project each robot's 4 equations orthogonally to its junction column.
     jac_p = [_minus_along(j, g, _robot_dot(g, j) / gg) for j in jac]
     c_p = _minus_along(c, g, _robot_dot(g, c) / gg)
-    normal = [[jnp.sum(_robot_dot(jac_p[k], jac_p[m])) for m in range(3)] for k in range(3)]
-    rhs = [-jnp.sum(_robot_dot(jac_p[k], c_p)) for k in range(3)]
+    normal = [[None] * 3 for _ in range(3)]
+    for k in range(3):
+        for m in range(k, 3):  # symmetric
+            normal[k][m] = normal[m][k] = _over_robots(_robot_dot(jac_p[k], jac_p[m]))
+    rhs = [-_over_robots(_robot_dot(jac_p[k], c_p)) for k in range(3)]
     twist = _solve3(normal, rhs)
     moved = tuple(c[a] + sum(jac[k][a] * twist[k] for k in range(3)) for a in range(2))
     beta_f_dot = -_robot_dot(g, moved) / gg
     slip = _minus_along(moved, g, -beta_f_dot)
-    return jnp.stack(twist), beta_f_dot, safe_sqrt(jnp.sum(_robot_dot(slip, slip)))
+    return jnp.stack(twist), beta_f_dot, safe_sqrt(_over_robots(_robot_dot(slip, slip)))
 
 
 def junction_to_global(pose, beta_f):

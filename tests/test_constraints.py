@@ -1,5 +1,6 @@
 """The autodiff no-slip matrix against an independent sympy derivation and the corrected eqs 21–24."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -85,3 +86,31 @@ def test_slip_velocity_independent_of_wheel_angle():
     v0 = jb.slip_velocities(f, pose, bf, tw, bd, w)
     v1 = jb.slip_velocities(f, pose, bf, tw, bd, w, wheel_angles=jnp.asarray(rng.uniform(-3, 3, (2, 2))))
     np.testing.assert_allclose(v0, v1, atol=1e-14)
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_contact_columns_equal_the_constraint_matrix_one_state_and_a_batch_of_poses(n):
+    """The columns by one JVP per coordinate equal jacfwd's A(q), alone and under vmap over poses (where the
+    chain's cos/sin are materialised, jaxbeam.dh.chain_cos_sin)."""
+    rng = np.random.default_rng(10 + n)
+    f = random_formation(rng, n=n, paper_attach=False)
+    poses, betas = jnp.asarray(rng.uniform(-3, 3, (5, 3))), jnp.asarray(rng.uniform(-2, 2, (5, n)))
+
+    def as_matrix(columns):
+        """(4n, 3 + 3n) laid out like constraint_matrix: rows (robot, wheel, xy), columns (pose, β (n), α (2n))."""
+        a = np.zeros((n, 2, 2, 3 + 3 * n))
+        for k, col in enumerate(columns.pose):
+            a[..., k] = np.stack(col, -1)
+        for i in range(n):
+            a[i, :, :, 3 + i] = np.stack(columns.junction, -1)[i]
+            for j in range(2):
+                a[i, j, :, 3 + n + 2 * i + j] = np.stack(columns.wheel, -1)[i, j]
+        return a.reshape(4 * n, 3 + 3 * n)
+
+    batched = jax.jit(jax.vmap(jb.constraints.contact_columns, (None, 0, 0)))(f, poses, betas)
+    for b in range(5):
+        q = jnp.concatenate([poses[b], betas[b], jnp.zeros(2 * n)])
+        expected = np.asarray(jb.constraint_matrix(f, q))
+        one = jb.constraints.contact_columns(f, poses[b], betas[b])
+        np.testing.assert_allclose(as_matrix(one), expected, atol=1e-12)
+        np.testing.assert_allclose(as_matrix(jax.tree.map(lambda x, b=b: x[b], batched)), expected, atol=1e-12)

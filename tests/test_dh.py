@@ -1,7 +1,9 @@
 """DH transforms (eqs 1–16) against plain numpy matrix products."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.test_util import check_grads
 
 import jaxbeam as jb
 from jaxbeam import dh
@@ -59,3 +61,22 @@ def test_wheel_b_is_on_the_right():
     # heading +x, y to the left: wheel B (column 0) at y = -l1, wheel C at +l1
     np.testing.assert_allclose(p[0, :, 1], [-0.091, 0.091], atol=1e-15)
     np.testing.assert_allclose(p[:, 0, 0], [0.5 - 0.1, -0.5 - 0.1], atol=1e-15)
+
+
+def test_chain_cos_sin_is_exact_alone_and_batched_with_derivatives_of_every_order():
+    rng = np.random.default_rng(4)
+    phi, beta = jnp.asarray(rng.uniform(-4, 4, 7)), jnp.asarray(rng.uniform(-4, 4, (7, 3)))
+    for batched in (False, True):  # φ batched: the materialised path (computed_once)
+        fn = jax.jit(jax.vmap(dh.chain_cos_sin, (0 if batched else None, 0)))
+        (c_phi, s_phi), (c_beta, s_beta) = fn(phi if batched else phi[0], beta)
+        np.testing.assert_array_equal(c_beta, jnp.cos(beta))
+        np.testing.assert_array_equal(s_beta, jnp.sin(beta))
+        np.testing.assert_array_equal(c_phi, jnp.cos(phi if batched else phi[0]) * jnp.ones(7))
+        np.testing.assert_array_equal(s_phi, jnp.sin(phi if batched else phi[0]) * jnp.ones(7))
+
+    def flat(p, b):
+        (cp, sp), (cb, sb) = jax.vmap(dh.chain_cos_sin)(p, b)
+        return jnp.concatenate([cp, sp, cb.ravel(), sb.ravel()])
+
+    check_grads(flat, (phi, beta), order=3, modes=("fwd", "rev"))
+    assert dh.cos_sin(0.0) == (1.0, 0.0)  # a Python angle keeps the chain's literal zeros
