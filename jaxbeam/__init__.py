@@ -12,6 +12,7 @@ import importlib
 from jaxbeam import control, dh, optimize, path
 from jaxbeam import paper as paper  # the oracle: reachable as jb.paper, not in __all__
 from jaxbeam.batch import SweepMetrics, sweep
+from jaxbeam.cache import enable_compilation_cache
 from jaxbeam.commands import Commands, export_commands
 from jaxbeam.constraints import VelocityBasis, constraint_matrix, slip_velocities, velocity_basis
 from jaxbeam.formation import Formation, stack
@@ -92,6 +93,7 @@ __all__ = [
     "corridor",
     "dh",
     "emulate",
+    "enable_compilation_cache",
     "export_commands",
     "footprint_polygons",
     "forward_kinematics",

@@ -8,11 +8,11 @@ its end value and every derivative is zero: the thing described is at rest there
 
 from __future__ import annotations
 
-from functools import partial
-
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from jaxbeam._compile import quick_jit
 
 
 def end_time(knots, what: str) -> float:
@@ -51,7 +51,7 @@ def evaluate(knots, coeffs, t, order: int):
     return _evaluate(knots, coeffs, jnp.asarray(t), int(order))
 
 
-@partial(jax.jit, static_argnames=("order",))  # inlined into a caller's trace; one program per shape when eager
+@quick_jit(static_argnames=("order",))  # inlined into a caller's trace; one program per shape when eager
 def _evaluate(knots, coeffs, t, order):
     degree = coeffs.shape[1] - 1
     trailing = coeffs.shape[2:]

@@ -535,6 +535,8 @@ _EPILOG = f"""\
 start from a scenario file: jaxbeam config --example > scenario.toml; edit it; then
   jaxbeam simulate --config scenario.toml   (sweep and optimize read it too; flags override its keys)
 exit codes: 0 done, 1 optimize's profile breaks a limit, 2 a mistake in the input (one line on stderr)
+compiled programs are kept in ~/.cache/jaxbeam/xla (or $XDG_CACHE_HOME/jaxbeam/xla), so a second run skips the
+  compile: set JAXBEAM_CACHE_DIR to move it, JAXBEAM_CACHE_DIR=off to turn it off
 {MISSING_VALUES}"""
 
 
@@ -672,6 +674,9 @@ def main(argv=None) -> int:
         f"jaxbeam {args.command}: warning: {_plain(str(msg))}", file=sys.stderr
     )
     try:
+        from jaxbeam.cache import enable_compilation_cache
+
+        enable_compilation_cache()
         return args.func(args)
     except (ValueError, OSError) as err:
         message = _plain(str(err)) if str(err) else type(err).__name__

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from functools import partial
 from pathlib import Path
 
 import jax
@@ -28,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam import _checks
+from jaxbeam._compile import quick_jit
 from jaxbeam._io import write_text
 from jaxbeam.formation import Formation
 from jaxbeam.rollout import State, Trajectory, emulate
@@ -116,7 +116,7 @@ def _step(traj: Trajectory) -> float:
     return float(dt)
 
 
-@partial(jax.jit, static_argnames=("hold",))
+@quick_jit(static_argnames=("hold",))
 def _held_drift(formation: Formation, traj: Trajectory, held, dt, hold: int):
     """Drift of M under ``held`` (S, n, 2) wheel rates, each held for ``hold`` steps from sample k·hold.
 

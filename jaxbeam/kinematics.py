@@ -16,10 +16,10 @@ compiles one program per shape instead of one per operation).
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
 from jaxbeam import _checks
+from jaxbeam._compile import quick_jit
 from jaxbeam._numerics import safe_sqrt
 from jaxbeam.constraints import contact_columns
 from jaxbeam.formation import Formation
@@ -61,7 +61,7 @@ def inverse_kinematics(formation: Formation, pose, beta_f, twist):
     return _inverse_kinematics(formation, pose, beta_f, twist)
 
 
-@jax.jit
+@quick_jit
 def _inverse_kinematics(formation, pose, beta_f, twist):
     columns = contact_columns(formation, pose, beta_f)
     # what β̇ and α̇ must cancel at each contact, (n, 2) each
@@ -131,7 +131,7 @@ def _over_robots(v):
     return sum(v[i] for i in range(v.shape[0]))
 
 
-@jax.jit
+@quick_jit
 def _forward_kinematics(formation, pose, beta_f, wheel_rates):
     columns = contact_columns(formation, pose, beta_f)
     jac, g = columns.pose, columns.junction  # per unit ẋ_M, ẏ_M, φ̇; per unit β̇_if

@@ -14,13 +14,12 @@ accelerations and jerks: exact total derivatives by nested JVPs (no finite diffe
 
 from __future__ import annotations
 
-from functools import partial
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 from scipy.integrate import cumulative_trapezoid
 
+from jaxbeam._compile import quick_jit
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.integrators import resolve
 from jaxbeam.motion import PathMotion
@@ -109,7 +108,7 @@ def path_table(formation, track, *, points: int = 2001, beta_f0=None) -> PathTab
     return build(formation, track, beta_f0, jnp.asarray(length, beta_f0.dtype), int(points) - 1)
 
 
-@partial(jax.jit, static_argnames=("n_steps",))
+@quick_jit(static_argnames=("n_steps",))
 def _table(formation, track, beta_f0, length, n_steps):
     """One compiled table builder per (shapes, n_steps), shared by every call (the optimiser's repeats, design
     loops); batches go through :func:`_tables`, the same function vmapped."""

@@ -20,7 +20,6 @@ import shutil
 from collections.abc import Mapping
 from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import matplotlib
 import matplotlib.style
@@ -33,6 +32,7 @@ from matplotlib.patches import Polygon
 from PIL import Image
 
 from jaxbeam import dh, geometry
+from jaxbeam._compile import quick_jit
 from jaxbeam._io import atomic_path
 
 __all__ = [
@@ -135,7 +135,7 @@ def _poses(formation, traj, who: str):
     return pose, beta
 
 
-@jax.jit
+@quick_jit
 def _frames(formation, pose, beta_f):
     t_hitch = dh.compose(
         dh.beam_frame(pose[:, None, :], formation.wheel_radius), dh.hitch_frame(beta_f, formation.attach)
@@ -687,11 +687,23 @@ def animate(
     n_samples = _field(emulation, "pose", "animate").shape[0]
     idx = np.unique(np.round(np.linspace(0, n_samples - 1, frames)).astype(int))
     canvas = FigureCanvasAgg(fig)
-    images = []
-    for k in idx:
-        draw(k)
-        canvas.draw()
-        images.append(Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3]).quantize(colors=255))
+    moving = draw(idx[-1])  # the artists a frame moves; everything else is drawn once (blitting)
+    for artist in moving:
+        artist.set_animated(True)
+    canvas.draw()  # lays the figure out and renders the still background
+    background = canvas.copy_from_bbox(fig.bbox)
+
+    def render(k):
+        canvas.restore_region(background)
+        for artist in draw(k):
+            fig.draw_artist(artist)
+        return Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3])
+
+    # one palette for every frame, from the last (its trace of M is complete): no per-frame colour search
+    palette = render(idx[-1]).quantize(colors=255)
+    images = [render(k).quantize(palette=palette, dither=Image.Dither.NONE) for k in idx]
+    for artist in moving:
+        artist.set_animated(False)
     out_path = Path(out_path)
     with atomic_path(out_path) as tmp:
         images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)

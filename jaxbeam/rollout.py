@@ -24,12 +24,12 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from functools import partial
 
 import jax
 import jax.numpy as jnp
 
 from jaxbeam import _checks, integrators
+from jaxbeam._compile import quick_jit
 from jaxbeam._numerics import safe_norm
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.formation import Formation
@@ -225,7 +225,7 @@ def scan_samples(formation, y0, advance, xs, dt, integrator, *, emulator: bool, 
     return acc if fold is not None else stacked
 
 
-@partial(jax.jit, static_argnames=("n_steps", "integrator", "order"))
+@quick_jit(static_argnames=("n_steps", "integrator", "order"))
 def rollout_steps(formation, motion, beta_f0, dt, n_steps: int, integrator, order: int = 2) -> Trajectory:
     """The compiled core of :func:`rollout`, without argument checks (``dt`` may be traced; ``integrator`` an
     object; ``order`` 1 skips the jerks, NaN). One compilation per (shapes, motion kind, n_steps, integrator,
@@ -391,7 +391,7 @@ def simulate(
     return traj
 
 
-@partial(jax.jit, static_argnames=("integrator",))
+@quick_jit(static_argnames=("integrator",))
 def _emulate(formation, traj, integrator):
     dt = traj.t[1] - traj.t[0]
     _, e = scan_samples(formation, None, lambda y, row: (y, row), traj, dt, integrator, emulator=True)

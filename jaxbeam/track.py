@@ -21,7 +21,6 @@ import dataclasses
 import json
 import math
 from collections.abc import Sequence
-from functools import partial
 from pathlib import Path
 from typing import NamedTuple
 
@@ -30,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam._checks import positive
+from jaxbeam._compile import quick_jit
 from jaxbeam._pytree import pytree_dataclass
 
 __all__ = [
@@ -148,7 +148,7 @@ class Track:
         return self._position(s), self._heading(s), self._curvature(s)
 
 
-@partial(jax.jit, static_argnames=("what",))
+@quick_jit(static_argnames=("what",))
 def _evaluate(track: Track, s, what: str):
     return getattr(track, f"_{what}")(s)
 
@@ -349,7 +349,7 @@ def _fit_track(params, pieces: int, start_xy):
     return dataclasses.replace(partial_track, node_xy=node_xy)
 
 
-@partial(jax.jit, static_argnames="pieces")
+@quick_jit(static_argnames="pieces")
 def _fit_residuals(params, u, samples, start, weight, pieces: int):
     """Residuals of the fit (sample misfit, weighted curvature steps) and their Jacobian by forward-mode AD: one
     compilation per (samples, pieces) shape, whatever the values."""

@@ -25,6 +25,7 @@ import optax
 
 from jaxbeam import _augmented_lagrangian, _casadi_jax, _spline
 from jaxbeam._checks import describe, positive
+from jaxbeam._compile import quick_jit
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam._status import Status
 from jaxbeam.formation import Formation
@@ -115,7 +116,7 @@ class _Problem:
         return err / 1e-4, jnp.concatenate(rows)
 
 
-@jax.jit
+@quick_jit
 def _solve_optax(problem, free0, outer, inner, lr):
     """Augmented Lagrangian: ``outer`` multiplier updates, each after ``inner`` Adam steps (counts and rate are
     traced: one compilation whatever the options)."""

@@ -8,6 +8,9 @@ import pathlib
 _CACHE = pathlib.Path(__file__).resolve().parent.parent / ".jax_cache"
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(_CACHE))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")  # 0.5 measured 455-460 s, 0.1 426 s
+# The command line turns on its own cache in the user's cache folder (jaxbeam.cache); in tests it leaves the one above
+# alone, unless a test asks for it (tests/test_cache.py).
+os.environ["JAXBEAM_CACHE_DIR"] = "off"
 # XLA:CPU's MLIR fusion emitters compile the suite's programs ~35% slower than the classic emitters, at equal run
 # time (benchmarks/compile_flags.py measures both side by side); the suite is mostly compiling. Test processes only.
 if "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
