@@ -2,10 +2,13 @@
 
 The NLP is built from the same pieces as the JAX backend: the spline basis matrices, the chain rule
 :func:`~jaxbeam._time_scaling.wheel_derivatives` (the same function, here on CasADi symbols) and the path table
-g, g', g'' computed by the JAX model, which enters through CasADi ``linear`` interpolants in s (the same
-function on symbols as :func:`jaxbeam.path.interpolate`, so the NLP and the JAX re-check agree to round-off).
-Variables are x = (c, T, s_p): the spline coefficients, the duration and the path positions at the check points,
-chained by s_{p+1} = s_p + T·(ΔS_p c) so every row is sparse (about 20 non-zeros per check point).
+g, g', g'' computed by the JAX model, looked up as :func:`jaxbeam.path.interpolate` does (cell k = ⌊s/Δs⌋,
+value + slope·(s/Δs − k), clamped to the table) by a gather from the table's cells, so the NLP and the JAX
+re-check agree to round-off. Variables are x = (c, T, s_p): the spline coefficients, the duration and the path
+positions at the check points, chained by s_{p+1} = s_p + T·(ΔS_p c) so every row is sparse (about 20 non-zeros
+per check point). The table's cells, its station step and the limits are the NLP's parameters, so one solver per
+set of check points (and table size, wheel count, limit kinds, IPOPT options) is built once and reused by later
+solves in the process, whatever the formation, track or limit values (:func:`_solver`).
 
 The limits are semi-infinite (they must hold at every τ), so the check points are refined by an exchange
 method: after each solve the limits are re-checked on the final re-check's points (10 a span, more on coarse
@@ -15,10 +18,13 @@ previous optimum.
 
 from __future__ import annotations
 
+import dataclasses
+import threading
+from collections import OrderedDict
+
 import casadi as ca
 import numpy as np
 
-from jaxbeam import _spline
 from jaxbeam._status import Status
 from jaxbeam._time_scaling import point_violations, recheck_basis, wheel_derivatives
 
@@ -38,26 +44,74 @@ def _sparse(matrix):
     return ca.DM.triplet(rows.tolist(), cols.tolist(), matrix[rows, cols].tolist(), *matrix.shape)
 
 
-def _build(basis, gains, limits, ipopt):
-    """The NLP on ``basis``' check points; ``gains`` are the (g, g', g'') interpolants, each s -> (wheels,)."""
+def _gain_lookup(s, cells, ds, stations, rows):
+    """:func:`jaxbeam.path.interpolate` on CasADi symbols: the gains at path positions ``s`` (p,) as (rows, p).
+
+    ``cells`` (2·rows·(stations − 1),) is :func:`_cells`' layout: station k's value of row r at k + K·r and its
+    slope to station k + 1 at k + K·(rows + r), K = stations − 1. The cell index is piecewise constant in s, so
+    the derivatives are the slope/Δs (and 0 in second order), as for the JAX table."""
+    p, cell_count = s.shape[0], stations - 1
+    x = ca.fmin(ca.fmax(s.T / ds, 0.0), stations - 1.0)  # (1, p)
+    k = ca.fmin(ca.floor(x), stations - 2.0)
+    index = ca.vec(ca.repmat(k, rows, 1) + ca.repmat(ca.DM(cell_count * np.arange(rows)), 1, p))
+    value = ca.reshape(cells[index], rows, p)
+    slope = ca.reshape(cells[index + cell_count * rows], rows, p)
+    return value + slope * ca.repmat(x - k, rows, 1)
+
+
+def _cells(table, kinds):
+    """The parameter vector of :func:`_gain_lookup`: (value, slope) × (kind, wheel) rows × cells of the table's
+    g, g′[, g″] (the first ``kinds``)."""
+    stations = np.shape(table.s)[0]
+    values = np.concatenate(
+        [np.asarray(v, float).reshape(stations, -1).T for v in (table.g, table.dg, table.ddg)[:kinds]]
+    )  # (rows, stations)
+    return np.concatenate([values[:, :-1].ravel(), np.diff(values, axis=1).ravel()])
+
+
+def _nlp(basis, stations, wheels, kinds):
+    """The NLP on ``basis``' check points with parameters (table cells, station step Δs, limits (kinds,)).
+
+    Returns ``(nlp, n_eq, n_ineq)``: rows s_0 = 0 and the chain (n_eq), then the limit rows (kind, point, wheel),
+    each in [-1, 1] (n_ineq)."""
     m, p = basis.n_free, basis.tau.size
     x = ca.MX.sym("x", m + 1 + p)
+    cells = ca.MX.sym("cells", 2 * kinds * wheels * (stations - 1))
+    ds, limit = ca.MX.sym("ds"), ca.MX.sym("limit", kinds)
     c, duration, s = x[:m], x[m], x[m + 1 :]
-    g, dg, ddg = (fn.map(p)(s.T) for fn in gains)  # (wheels, p)
-    wheels = gains[0].size1_out(0)
+    gains = _gain_lookup(s, cells, ds, stations, kinds * wheels)
+    g, dg, ddg = (gains[k * wheels : (k + 1) * wheels, :] if k < kinds else None for k in range(3))
     v = ca.repmat(ca.mtimes(_sparse(basis.B0), c).T, wheels, 1)
     a = ca.repmat((ca.mtimes(_sparse(basis.B1), c) / duration).T, wheels, 1)
-    j = None if limits.max_jerk is None else ca.repmat((ca.mtimes(_sparse(basis.B2), c) / duration**2).T, wheels, 1)
-    rate, accel, jerk = wheel_derivatives(g, dg, ddg, v, a, j)
-    kinds = [rate / limits.max_rate, accel / limits.max_accel]
-    if jerk is not None:
-        kinds.append(jerk / limits.max_jerk)
-    ineq = ca.vertcat(*[ca.reshape(k, -1, 1) for k in kinds])  # (kind, point, wheel), each in [-1, 1]
+    j = None if kinds < 3 else ca.repmat((ca.mtimes(_sparse(basis.B2), c) / duration**2).T, wheels, 1)
+    derivatives = wheel_derivatives(g, dg, ddg, v, a, j)[:kinds]
+    ineq = ca.vertcat(*[ca.reshape(d / limit[k], -1, 1) for k, d in enumerate(derivatives)])
     chain = s[1:] - s[:-1] - duration * ca.mtimes(_sparse(np.diff(basis.S, axis=0)), c)
     eq = ca.vertcat(s[0], chain)
-    nlp = {"x": x, "f": duration, "g": ca.densify(ca.vertcat(eq, ineq))}
-    solver = ca.nlpsol("time_optimal", "ipopt", nlp, {"ipopt": ipopt, "print_time": False})
-    return solver, eq.shape[0], ineq.shape[0]
+    nlp = {"x": x, "p": ca.vertcat(cells, ds, limit), "f": duration, "g": ca.densify(ca.vertcat(eq, ineq))}
+    return nlp, eq.shape[0], ineq.shape[0]
+
+
+CACHED_SOLVERS = 8  # a solve uses 1 + its refinement rounds; at 500 spans each holds ~12 MB once it has run
+_CACHE = threading.local()  # per thread: a solver's stats() belong to its last call, so threads never share one
+
+
+def _solver(basis, stations, wheels, kinds, ipopt):
+    """The IPOPT solver of :func:`_nlp` and its ``(n_eq, n_ineq)``, built once per key and kept for later solves
+    (least recently used dropped first): repeated solves (a second call, design loops, sweeps over limits) meet the
+    same check points again, and the table and limits are parameters."""
+    if not hasattr(_CACHE, "solvers"):
+        _CACHE.solvers = OrderedDict()
+    cache = _CACHE.solvers
+    key = (basis.spans, basis.tau.tobytes(), stations, wheels, kinds, repr(sorted(ipopt.items())))
+    if key in cache:
+        cache.move_to_end(key)
+        return cache[key]
+    nlp, n_eq, n_ineq = _nlp(basis, stations, wheels, kinds)
+    cache[key] = ca.nlpsol("time_optimal", "ipopt", nlp, {"ipopt": ipopt, "print_time": False}), n_eq, n_ineq
+    if len(cache) > CACHED_SOLVERS:
+        cache.popitem(last=False)
+    return cache[key]
 
 
 _WARM = {  # re-solves after adding check points start near the previous optimum (saves ~15% of iterations)
@@ -66,6 +120,16 @@ _WARM = {  # re-solves after adding check points start near the previous optimum
     "warm_start_mult_bound_push": 1e-6,
     "mu_init": 1e-6,
 }
+
+
+def _with_points(basis, dense, adding):
+    """``basis`` and the points of ``dense`` where the mask ``adding`` holds, in τ order: their matrices' rows,
+    each of which depends on its own τ only, so this equals ``jaxbeam._spline.basis_at`` on the union of the points
+    without rebuilding the spline's matrices (~50 ms a refinement round at 500 spans)."""
+    tau = np.concatenate([basis.tau, dense.tau[adding]])
+    order = np.argsort(tau, kind="stable")
+    rows = {k: np.concatenate([getattr(basis, k), getattr(dense, k)[adding]])[order] for k in ("S", "B0", "B1", "B2")}
+    return dataclasses.replace(basis, tau=tau[order], **rows)
 
 
 def _carry_multipliers(old_tau, new_tau, lam_g, lam_x, n_eq, m, wheels):
@@ -98,10 +162,9 @@ def solve(table, basis, length, limits, c0, d0, options):
     final basis); ``options`` checked by :func:`check_options`."""
     ss = np.asarray(table.s, float)
     wheels = int(np.prod(np.shape(table.g)[1:]))
-    gains = [
-        ca.interpolant(f"gain{k}", "linear", [ss], np.asarray(v, float).reshape(ss.size, wheels).ravel())
-        for k, v in enumerate((table.g, table.dg, table.ddg))
-    ]
+    kinds = 2 if limits.max_jerk is None else 3
+    values = [limits.max_rate, limits.max_accel, limits.max_jerk][:kinds]
+    parameters = np.concatenate([_cells(table, kinds), [ss[1] - ss[0]], np.asarray(values, float)])
     ipopt = {
         "print_level": 0,
         "tol": 1e-10,
@@ -117,7 +180,7 @@ def solve(table, basis, length, limits, c0, d0, options):
     iterations, raw, warm = 0, "unknown", {}
     rounds = int(options.get("refine", 5))
     for round_ in range(rounds + 1):
-        solver, n_eq, n_ineq = _build(basis, gains, limits, {**ipopt, **(_WARM if warm else {})})
+        solver, n_eq, n_ineq = _solver(basis, ss.size, wheels, kinds, {**ipopt, **(_WARM if warm else {})})
         m, p = basis.n_free, basis.tau.size
         s0 = np.clip(duration * basis.S @ c, 0.0, length)
         lbx = np.concatenate([np.zeros(m), [1e-6], np.zeros(p)])
@@ -127,6 +190,7 @@ def solve(table, basis, length, limits, c0, d0, options):
         lbx[m + p] = length  # the last check point is the track's end
         sol = solver(
             x0=np.concatenate([c, [duration], s0]),
+            p=parameters,
             lbx=lbx,
             ubx=ubx,
             lbg=np.concatenate([np.zeros(n_eq), -np.ones(n_ineq)]),
@@ -142,10 +206,10 @@ def solve(table, basis, length, limits, c0, d0, options):
         if _STATUS.get(raw) is not Status.CONVERGED or round_ == rounds:  # the multipliers belong to this basis
             break
         excess = point_violations(c, duration, table, dense, limits)
-        bad = dense.tau[(excess > tol) & ~np.isin(dense.tau, basis.tau)]
-        if bad.size == 0:
+        adding = (excess > tol) & ~np.isin(dense.tau, basis.tau)
+        if not adding.any():
             break
-        new = _spline.basis_at(basis.spans, np.union1d(basis.tau, bad))
+        new = _with_points(basis, dense, adding)
         warm = _carry_multipliers(basis.tau, new.tau, lam_g, lam_x, n_eq, m, wheels)
         basis = new
     status = _STATUS.get(raw, Status.FAILED)

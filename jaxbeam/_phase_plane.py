@@ -10,13 +10,12 @@ compiled loop; CasADi through :func:`initial_guess`, time-scaled onto its check 
 
 from __future__ import annotations
 
-from functools import partial
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam import _spline
+from jaxbeam._compile import quick_jit
 from jaxbeam._time_scaling import Gains, log_slowdowns, time_scale
 from jaxbeam.limits import TracedLimits
 
@@ -113,7 +112,7 @@ def best_start(table, gains: Gains, limits: TracedLimits, dense: _spline.LocalBa
     return cands[jnp.argmin(values)]
 
 
-@partial(jax.jit, static_argnames=("spans",))
+@quick_jit(static_argnames=("spans",))
 def _best_start(table, limits, length, spans):
     gains = Gains.of(table, limits.max_jerk is not None)
     return best_start(table, gains, limits, _spline.local_basis(spans, 10), length)

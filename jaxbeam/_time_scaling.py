@@ -14,7 +14,7 @@ imports nothing of the optimiser: the backends and :mod:`jaxbeam._phase_plane` i
 from __future__ import annotations
 
 import functools
-from functools import partial, reduce
+from functools import reduce
 from typing import NamedTuple
 
 import jax
@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam import _piecewise, _spline
+from jaxbeam._compile import quick_jit
 from jaxbeam.limits import TracedLimits
 from jaxbeam.path import interpolate, linear_cells
 
@@ -119,7 +120,7 @@ def check_points(basis: _spline.SplineBasis) -> CheckPoints:
     return CheckPoints(*(jnp.asarray(getattr(basis, name)[index]) for name in CheckPoints._fields))
 
 
-@jax.jit
+@quick_jit
 def _maxima(c, duration, table, points: CheckPoints, limits: TracedLimits):
     """Per kind the largest |rate|/max_rate etc. over points and wheels (K,); per point the largest excess."""
     rows = constraint_rows(c, duration, table, points, limits).reshape(_kinds(limits), points.S.shape[0], -1)
@@ -163,7 +164,7 @@ def weighted_rows(lam, c, duration, table, basis: _spline.SplineBasis, limits):
     return _weighted(jnp.asarray(lam), jnp.asarray(c), duration, table, points, TracedLimits.of(limits))
 
 
-@jax.jit
+@quick_jit
 def _weighted(lam, c, duration, table, points, limits):
     return lam @ constraint_rows(c, duration, table, points, limits)
 
@@ -189,7 +190,7 @@ def dense_violation(c, duration, tables, spans: int, limits):
     return _dense_violation(c, duration, tables, recheck_basis(spans), TracedLimits.of(limits))
 
 
-@partial(jax.jit, static_argnames=("dense",))
+@quick_jit(static_argnames=("dense",))
 def _dense_violation(c, duration, tables, dense, limits):
     def one(ci, di, tab):
         worst = jnp.max(constraint_rows(ci, di, tab, dense, limits))
@@ -257,7 +258,7 @@ def log_slowdowns(c, gains: Gains, local, limits, length):
     return duration, logk
 
 
-@jax.jit
+@quick_jit
 def _profile_excess(knots, coeffs, table, limits, tau):
     duration = knots[-1]
     s, v, a, j = _piecewise.evaluate(knots, coeffs, tau * duration, 3)

@@ -25,7 +25,6 @@ import functools
 import time
 import warnings
 from collections.abc import Callable, Mapping
-from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -33,6 +32,7 @@ import numpy as np
 
 from jaxbeam import _casadi_backend, _optax_backend, _spline, manoeuvre, tracking
 from jaxbeam._checks import positive
+from jaxbeam._compile import quick_jit
 from jaxbeam._phase_plane import initial_guess
 from jaxbeam._status import Status
 from jaxbeam._time_scaling import (
@@ -312,7 +312,7 @@ def _solve_optax(problem, table, opts, report):
     return OptimizeResult(*fields, "optax", int(iters[0]), elapsed, problem)
 
 
-@jax.jit
+@quick_jit
 def _profile_samples(prof, t):
     return jax.vmap(lambda p, ti: p.at(ti)[:2])(prof, t)
 
@@ -372,7 +372,7 @@ def duration_gradient(result: OptimizeResult) -> Formation:
     return _table_pullback(_TableSpec.of(p), 3 if jerk else 2)(p.formation, (ct.g, ct.dg, ct.ddg)[: 3 if jerk else 2])
 
 
-@partial(jax.jit, static_argnames=("local",))
+@quick_jit(static_argnames=("local",))
 def _optax_cotangent(table, c, duration, limits, length, t_end, *, local):
     """∂(T*·log(T·k_τ))/∂table at the optax optimum (the envelope theorem's derivative, before the pullback)."""
 

@@ -68,8 +68,8 @@ def interpolate(cells, ds, s):
             cell of each point is then found once for all of them). ds: station step, m. s: path positions (P,), m.
 
     Returns:
-        Values at ``s``, (P, ...) (a pytree of them for a pytree of cells). (The CasADi backend's ``linear``
-        interpolant is the same function on symbols.)
+        Values at ``s``, (P, ...) (a pytree of them for a pytree of cells). (The CasADi backend's
+        ``_gain_lookup`` is the same function on symbols; tests/test_optimize.py checks the two agree.)
     """
     k, u = cell(s, ds, jax.tree.leaves(cells)[0].shape[0] + 1)
 
