@@ -68,5 +68,8 @@ def device_info() -> dict:
     }
 
 
-def emit(result: dict) -> None:
-    print(json.dumps(result, indent=2, sort_keys=True))
+def emit(result: dict) -> str:
+    """Prints the result as JSON and returns the text."""
+    text = json.dumps(result, indent=2, sort_keys=True)
+    print(text)
+    return text

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import subprocess
 import sys
 import time
 
@@ -40,6 +41,34 @@ import jaxbeam as jb  # noqa: E402
 from jaxbeam import optimize as opt  # noqa: E402
 from jaxbeam.path import path_table, toppra_lower_bound  # noqa: E402
 
+TARGETS = {
+    "casadi_first_call_fresh_process_max_s": 3.0,
+    "optax_first_call_fresh_process_max_s": 2.0,
+    "casadi_500_spans_warm_max_s": 0.5,
+    "c2_over_toppra_at_default_max": 0.002,
+    "batched_optax_over_sequential_toppra_max": 0.25,
+}
+
+FIRST_CALL = """
+import sys, time
+import jax
+jax.config.update("jax_enable_x64", True)
+import jaxbeam as jb
+backend, spans = sys.argv[1], int(sys.argv[2])
+track, f, limits = jb.corner_track(), jb.Formation(), jb.WheelLimits(10.0, 20.0)
+t0 = time.perf_counter()
+res = jb.optimize.time_optimal(f, track, limits, backend=backend, spans=spans)
+print(time.perf_counter() - t0, float(res.duration))
+"""
+
+
+def first_call_fresh_process(backend: str, spans: int) -> float:
+    """``time_optimal`` as the first call of a fresh process (imports not timed; persistent cache off)."""
+    env = {k: v for k, v in os.environ.items() if k not in ("JAX_COMPILATION_CACHE_DIR", "XLA_FLAGS")}
+    cmd = [sys.executable, "-c", FIRST_CALL, backend, str(spans)]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env)
+    return float(out.stdout.split()[-2])
+
 
 def toppra_solve(table, limits, grid=500):
     t0 = time.perf_counter()
@@ -53,12 +82,17 @@ def main(argv=None):
     parser.add_argument("--spans", "--intervals", type=int, default=200, dest="spans", help="spline spans")
     parser.add_argument("--cpu-devices", type=int, default=os.cpu_count() or 1, help="XLA CPU devices (batch)")
     parser.add_argument("--repeats", type=int, default=5, help="alternating batch timings (medians reported)")
+    parser.add_argument("--out", help="also write the JSON here")
     args = parser.parse_args(argv)
     track = jb.corner_track()
     f = jb.Formation()
     table = path_table(f, track)
     # the JSON keys keep the names of the recorded runs in docs/benchmark_optimize*.json ("intervals" = spans)
-    out = {"benchmark": "optimize", **device_info(), "intervals": args.spans, "grid": []}
+    out = {"benchmark": "optimize", **device_info(), "intervals": args.spans, "grid": [], "targets": TARGETS}
+    out["first_call_fresh_process_s"] = {
+        "casadi_500_spans": [first_call_fresh_process("casadi", 500) for _ in range(2)],
+        f"optax_{args.spans}_spans": [first_call_fresh_process("optax", args.spans) for _ in range(2)],
+    }
     warm = {}
     for backend in ("casadi", "optax"):  # set-up: build / compile once
         t0 = time.perf_counter()
@@ -78,7 +112,14 @@ def main(argv=None):
     limits = jb.WheelLimits(10.0, 20.0)
     opt.time_optimal(f, track, limits, backend="casadi", spans=500)  # build the 500-span NLP
     res = opt.time_optimal(f, track, limits, backend="casadi", spans=500)
-    out["casadi_500_intervals"] = {"solve_s": res.solve_time_s, "duration_s": float(res.duration), "target_s": 2.0}
+    t0 = time.perf_counter()
+    res = opt.time_optimal(f, track, limits, backend="casadi", spans=500)
+    out["casadi_500_intervals"] = {
+        "solve_s": res.solve_time_s,
+        "wall_s": time.perf_counter() - t0,
+        "duration_s": float(res.duration),
+        "over_toppra": float(res.duration) / toppra_solve(table, limits)[0] - 1,
+    }
     hs = np.linspace(0.05, 0.3, args.batch)
     fs = jb.stack([jb.Formation(hitch_offset=h) for h in hs])
     batch_tables = path_table(fs, track)
@@ -104,7 +145,12 @@ def main(argv=None):
         "runs": runs,
         "max_optax_over_toppra": float(np.max(np.asarray(res.duration) / np.array([t[0] for t in top]) - 1)),
     }
-    emit(out)
+    out["c2_over_toppra_at_default"] = max(max(r["casadi_over_toppra"], r["optax_over_toppra"]) for r in out["grid"])
+    text = emit(out)
+    if args.out:
+        with open(f"{args.out}.tmp", "w") as fh:
+            fh.write(text + "\n")
+        os.replace(f"{args.out}.tmp", args.out)
 
 
 if __name__ == "__main__":

@@ -7,13 +7,16 @@ in numpy — same integrator (RK4 on β_f), same commanded motion, same process.
 Memory: peak resident memory of ``jaxbeam.sweep`` (IK rollout + FK emulator + metrics, nothing stored per step)
 in fresh subprocesses for several (batch, steps); it must grow with the batch, not with the steps.
 
-Run: ``python benchmarks/rollout.py [--x64] [--steps 2000] [--memory-full]``. Prints JSON.
+First call: ``jb.simulate`` of the paper's scenario in fresh processes (three), compile included.
+
+Run: ``python benchmarks/rollout.py [--x64] [--steps 2000] [--memory-full] [--out FILE]``. Prints JSON.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -21,7 +24,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import device_info, emit, time_jitted
+from _common import device_info, emit, time_side_by_side
 
 MEMORY_SCRIPT = """
 import json, sys, threading, time
@@ -128,12 +131,36 @@ def numpy_rollout(formation_np, poses, twists, dt):
     return peak
 
 
+FIRST_SIMULATE = """
+import sys, time
+import jax
+jax.config.update("jax_enable_x64", sys.argv[1] == "1")
+import jaxbeam as jb
+track = jb.corner_track()
+profile = jb.speed_profile(track)
+t0 = time.perf_counter()
+jax.block_until_ready(jb.simulate(jb.Formation(), track, profile, dt=0.01))
+print(time.perf_counter() - t0)
+"""
+
+
+def first_simulate(x64: bool) -> float:
+    """The first ``jb.simulate`` of a fresh process (paper course, dt 0.01 s), compile included, imports not;
+    JAX's persistent compilation cache off."""
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    out = subprocess.run(
+        [sys.executable, "-c", FIRST_SIMULATE, "1" if x64 else "0"], capture_output=True, text=True, check=True, env=env
+    )
+    return float(out.stdout.strip().splitlines()[-1])
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--x64", action="store_true")
     parser.add_argument("--steps", type=int, default=2000, help="steps per throughput rollout")
     parser.add_argument("--memory-full", action="store_true", help="also run the 100 000 x 2 000 sweep (minutes)")
     parser.add_argument("--skip-memory", action="store_true")
+    parser.add_argument("--out", help="also write the JSON here")
     args = parser.parse_args(argv)
     jax.config.update("jax_enable_x64", args.x64)
     import jaxbeam as jb
@@ -151,13 +178,14 @@ def main(argv=None):
             wheel_radius=np.full(b, 0.05),
             attach=np.tile([0.5, -0.5], (b, 1)),
         )
-        row = {}
-        peaks = {}
-        for name, ik in (("autodiff", jb.inverse_kinematics), ("closed_form_jax", jb.paper.inverse_kinematics)):
-            fn = make_rollout(ik, track, profile, dt, n)
-            compile_s, first_s, run_s = time_jitted(fn, fs, repeats=3, number=1)
-            peaks[name] = np.asarray(fn(fs))
-            row[name] = {"compile_s": compile_s, "run_s": run_s, "formation_steps_per_s": b * n / run_s}
+        fns = {
+            "autodiff": make_rollout(jb.inverse_kinematics, track, profile, dt, n),
+            "closed_form_jax": make_rollout(jb.paper.inverse_kinematics, track, profile, dt, n),
+        }
+        row = time_side_by_side(fns, fs, rounds=3, number=1)  # alternating: the same load on both
+        peaks = {name: np.asarray(fn(fs)) for name, fn in fns.items()}
+        for r in row.values():
+            r["formation_steps_per_s"] = b * n / r["run_s"]
         ts = np.arange(n) * dt
         stage = jnp.asarray(np.stack([ts, ts + dt / 2, ts + dt], 1))
         poses, twists = jax.vmap(jax.vmap(lambda t: jb.beam_motion(track, profile, t)))(stage)
@@ -173,10 +201,7 @@ def main(argv=None):
         )
         row["max_peak_difference"] = float(max(np.max(np.abs(peaks["autodiff"] - peaks[k])) for k in peaks))
         results["throughput"][str(b)] = row
-    t0 = time.perf_counter()
-    traj = jb.simulate(jb.Formation(), track, profile, dt=dt)
-    jax.block_until_ready(traj)
-    results["simulate_first_call_s"] = time.perf_counter() - t0
+    results["simulate_first_call_fresh_process_s"] = [first_simulate(args.x64) for _ in range(3)]
     if not args.skip_memory:
         configs = [(10_000, 200), (10_000, 2_000), (100_000, 200)]
         if args.memory_full:
@@ -188,8 +213,13 @@ def main(argv=None):
             )
             mem.append(json.loads(out.stdout.strip().splitlines()[-1]))
         results["sweep_memory"] = mem
-    results["targets"] = {"ratio_min": 0.15, "first_call_compile_max_s": 5.0}
-    emit(results)
+    results["targets"] = {"simulate_first_call_fresh_process_max_s": 1.5}
+    results["simulate_first_call_fresh_process_min_s"] = min(results["simulate_first_call_fresh_process_s"])
+    text = emit(results)
+    if args.out:
+        with open(f"{args.out}.tmp", "w") as fh:
+            fh.write(text + "\n")
+        os.replace(f"{args.out}.tmp", args.out)
 
 
 if __name__ == "__main__":
