@@ -71,7 +71,10 @@ def basis(spans: int, points_per_span: int = 2) -> SplineBasis:
     """Basis on ``points_per_span`` points per span plus τ = 1 (cached: the solver and the re-check reuse it)."""
     if spans < 6:
         raise ValueError(f"intervals={spans} must be >= 6")
-    return basis_at(spans, np.concatenate([np.linspace(0, 1, spans * points_per_span, endpoint=False), [1.0]]))
+    # k / n, not linspace's k·(1/n): the points of a coarser grid are then bitwise points of a finer one (the
+    # CasADi check points of the 10-a-span re-check), so unions of grids do not double up by one ulp
+    n = spans * points_per_span
+    return basis_at(spans, np.concatenate([np.arange(n) / n, [1.0]]))
 
 
 def _full_matrices(spans: int, tau: np.ndarray, degree: int = DEGREE):

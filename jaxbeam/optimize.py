@@ -266,7 +266,9 @@ def _solve_casadi(problem, table, options, report):
     )
     elapsed = time.perf_counter() - t0
     report(2, len(STAGES))
-    check = _spline.basis_at(problem.spans, np.union1d(basis.tau, recheck_basis(problem.spans).tau))
+    recheck = recheck_basis(problem.spans)
+    union = np.union1d(basis.tau, recheck.tau)  # the refined points are re-check points: usually no new ones
+    check = recheck if union.size == recheck.tau.size else _spline.basis_at(problem.spans, union)
     c, duration, slowed = time_scale(np.maximum(np.asarray(c, float), 0.0), float(duration), table, check, limits)
     viol = float(np.max(point_violations(c, duration, table, check, limits)))  # its own points and the re-check's
     if status is Status.CONVERGED and slowed > 1.01:
