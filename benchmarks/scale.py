@@ -18,6 +18,7 @@ Run: ``python benchmarks/scale.py [--formations 1000000] [--chunk 16384] [--grow
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import threading
@@ -171,18 +172,18 @@ def _timed(fn, repeats=3):
 def growth(track, profile) -> dict:
     """Time per call of the sweep vs batch, steps and robots, and of time_optimal vs spans (first call apart)."""
     out = {"batch": [], "steps": [], "robots": [], "spans": []}
-    for b in (256, 1024, 4096, 16384, 65536):
+    for b in (256, 1024, 4096, 16384, 32768):
         fs = formations(b)
-        first, run = _timed(lambda fs=fs: jb.sweep(fs, track, profile, dt=0.05), repeats=2)
+        first, run = _timed(lambda fs=fs: jb.sweep(fs, track, profile, dt=0.05), repeats=1)
         out["batch"].append({"batch": b, "first_s": first, "run_s": run})
     fs = formations(4096)
     for dt in (0.2, 0.1, 0.05, 0.025, 0.0125):
         steps = PathMotion(track, profile).n_steps(dt)
-        first, run = _timed(lambda dt=dt: jb.sweep(fs, track, profile, dt=dt), repeats=2)
+        first, run = _timed(lambda dt=dt: jb.sweep(fs, track, profile, dt=dt), repeats=1)
         out["steps"].append({"steps": steps, "dt": dt, "first_s": first, "run_s": run})
     for n in range(2, 9):
         fs = formations(4096, n=n)
-        first, run = _timed(lambda fs=fs: jb.sweep(fs, track, profile, dt=0.05), repeats=2)
+        first, run = _timed(lambda fs=fs: jb.sweep(fs, track, profile, dt=0.05), repeats=1)
         out["robots"].append({"robots": n, "first_s": first, "run_s": run})
     f, limits = jb.Formation(), jb.WheelLimits(10.0, 20.0)
     for spans in (50, 100, 200, 400, 800):
@@ -200,6 +201,7 @@ def growth(track, profile) -> dict:
 
 def plot_growth(data: dict, path: str) -> None:
     import matplotlib
+    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -225,6 +227,7 @@ def plot_growth(data: dict, path: str) -> None:
         if key in ("batch", "steps", "spans"):
             ax.set_xscale("log")
             ax.set_yscale("log")
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())  # only the decades are labelled
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize="small")
     fig.suptitle("Cost growth of jaxbeam.sweep and time_optimal (this machine)")
@@ -244,7 +247,12 @@ def main(argv=None):
     parser.add_argument("--skip-million", action="store_true", help="only the growth measurements")
     parser.add_argument("--plot", default="docs/cost_growth.png", help="where --growth writes its figure")
     parser.add_argument("--out", help="also write the JSON here")
+    parser.add_argument("--replot", help="only redraw --plot from the growth of this JSON file")
     args = parser.parse_args(argv)
+    if args.replot:
+        with open(args.replot) as fh:
+            plot_growth(json.load(fh)["growth"], args.plot)
+        return
     track = jb.corner_track()
     profile = jb.speed_profile(track)
     results = {"benchmark": "scale", **device_info(), "targets": TARGETS}
