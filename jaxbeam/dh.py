@@ -106,7 +106,9 @@ def _chain_cos_sin_values(phi, beta_f):
 @_chain_cos_sin_values.def_vmap
 def _chain_cos_sin_batched(axis_size, in_batched, phi, beta_f):
     values = cos_sin(phi), cos_sin(beta_f)
-    if in_batched[0]:  # a batch of beam poses: every fused loop would recompute them per output element
+    # a batch of beam poses on XLA:CPU, whose fused loops would recompute them per output element (a GPU's
+    # loops recompute cheaply and would pay a kernel for the product computed_once uses)
+    if in_batched[0] and jax.default_backend() == "cpu":
         values = computed_once(*values[0]), computed_once(*values[1])
     phi_batched, beta_batched = in_batched
     return values, ((phi_batched, phi_batched), (beta_batched, beta_batched))
@@ -116,7 +118,7 @@ def _chain_cos_sin_batched(axis_size, in_batched, phi, beta_f):
 def chain_cos_sin(phi, beta_f):
     """(cos φ, sin φ) and (cos β_if, sin β_if) for the chain of eqs 1–12, each computed once.
 
-    Under ``jax.vmap`` over beam poses (φ batched) the values are materialised
+    Under ``jax.vmap`` over beam poses (φ batched) on the CPU the values are materialised
     (:func:`jaxbeam._numerics.computed_once`): XLA's CPU compiler otherwise fuses the transcendentals into every
     loop that reads them and evaluates them per (robot, wheel) element, which made a batch of kinematics several
     times slower than the paper's closed form. With φ shared by the batch (a rollout over formations along one
