@@ -17,7 +17,7 @@ def safe_norm(x, axis=-1):
 
 
 def computed_once(*arrays):
-    """The arrays unchanged (bit for bit where finite), but each computed once by the compiled program.
+    """The arrays unchanged (bit for bit where finite, but for the sign of a zero), each computed once.
 
     XLA's CPU compiler fuses a producer into every loop that reads it and, inside a loop, evaluates it once per
     output element: a cos φ read by eight (batch, robot, wheel) loops was evaluated 32 times per sample. A product

@@ -30,7 +30,6 @@ import numpy as np
 import optax
 
 from jaxbeam import _spline
-from jaxbeam._compile import quick_jit
 from jaxbeam._devices import shard_map, spread
 from jaxbeam._phase_plane import best_start
 from jaxbeam._status import Status
@@ -124,7 +123,7 @@ def _solve_one(table, length, lr, t_start, t_end, tol, max_steps, *, active, pat
 _STATIC = ("active", "patience", "dense", "anneal", "chunk", "batch_size", "mesh")  # max_steps is traced
 
 
-@quick_jit(static_argnames=_STATIC)
+@partial(jax.jit, static_argnames=_STATIC)  # throughput-bound: XLA's default emitters
 def _solve_batch(tables, scalars, limits, *, active, patience, dense, anneal, chunk, batch_size, mesh):
     """The batch in one compiled loop, ``batch_size`` formations vmapped at a time (``lax.map``), so each group
     stops at its own convergence rather than at the slowest formation's. With a ``mesh`` (several devices) each

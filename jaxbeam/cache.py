@@ -2,7 +2,8 @@
 
 The command line turns it on (:func:`enable_compilation_cache`); in a notebook call it once, before the first
 rollout. The directory is, in order: the ``directory`` argument; the environment variable ``JAXBEAM_CACHE_DIR``
-(``off``, ``0`` or empty turns the cache off: nothing is changed); ``$XDG_CACHE_HOME/jaxbeam/xla``;
+(``off``, ``0`` or empty turns the cache off: nothing is changed); none when JAX's own
+``JAX_COMPILATION_CACHE_DIR`` is set (JAX then uses that); ``$XDG_CACHE_HOME/jaxbeam/xla``;
 ``~/.cache/jaxbeam/xla``. Entries are keyed by the program, the JAX/XLA versions and the device, so a stale entry
 is never used; the directory may be deleted at any time. The test suite sets ``JAXBEAM_CACHE_DIR=off`` (its own
 cache is configured by tests/conftest.py), so the command line leaves JAX's configuration alone there.
@@ -22,11 +23,20 @@ _OFF = ("", "0", "off", "false", "no")
 
 
 def default_cache_dir() -> Path | None:
-    """The cache directory the environment asks for (see the module docstring); None when it is turned off."""
+    """The cache directory the environment asks for (see the module docstring); None when it is turned off, when
+    JAX's own ``JAX_COMPILATION_CACHE_DIR`` is set (the user's JAX configuration wins) or when there is no home
+    directory to put it in."""
     value = os.environ.get(CACHE_ENV)
     if value is not None:
         return None if value.strip().lower() in _OFF else Path(value).expanduser()
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return None
+    base = os.environ.get("XDG_CACHE_HOME")
+    if not base:
+        try:
+            base = Path.home() / ".cache"
+        except RuntimeError:  # no home directory known
+            return None
     return Path(base) / "jaxbeam" / "xla"
 
 

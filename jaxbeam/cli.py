@@ -677,6 +677,9 @@ def main(argv=None) -> int:
         from jaxbeam.cache import enable_compilation_cache
 
         enable_compilation_cache()
+    except ValueError as err:  # the cache is optional: say why it is off and go on
+        print(f"jaxbeam {args.command}: warning: compilation cache off: {_plain(str(err))}", file=sys.stderr)
+    try:
         return args.func(args)
     except (ValueError, OSError) as err:
         message = _plain(str(err)) if str(err) else type(err).__name__

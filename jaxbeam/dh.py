@@ -85,7 +85,7 @@ def as_matrix(t: Transform) -> jax.Array:
 def cos_sin(theta):
     """(cos θ, sin θ); a Python number gives Python numbers, so a chain at a known angle (a wheel at α = 0) keeps
     its literal zeros and ones and the compiled program skips them."""
-    if isinstance(theta, int | float):
+    if isinstance(theta, int | float) and math.isfinite(theta):
         return math.cos(theta), math.sin(theta)
     return jnp.cos(theta), jnp.sin(theta)
 
@@ -114,7 +114,6 @@ def _chain_cos_sin_batched(axis_size, in_batched, phi, beta_f):
     return values, ((phi_batched, phi_batched), (beta_batched, beta_batched))
 
 
-@jax.custom_jvp
 def chain_cos_sin(phi, beta_f):
     """(cos φ, sin φ) and (cos β_if, sin β_if) for the chain of eqs 1–12, each computed once.
 
@@ -131,12 +130,19 @@ def chain_cos_sin(phi, beta_f):
     Returns:
         ``((cos φ, sin φ), (cos β_f, sin β_f))``.
     """
+    # integer angles become floats first: a custom JVP would otherwise get float0 tangents for them
+    phi, beta_f = (jnp.asarray(a, jnp.result_type(a, 1.0)) for a in (phi, beta_f))
+    return _chain_cos_sin(phi, beta_f)
+
+
+@jax.custom_jvp
+def _chain_cos_sin(phi, beta_f):
     return _chain_cos_sin_values(phi, beta_f)
 
 
-@chain_cos_sin.defjvp
+@_chain_cos_sin.defjvp
 def _chain_cos_sin_jvp(primals, tangents):
-    ((c_phi, s_phi), (c_beta, s_beta)) = values = chain_cos_sin(*primals)
+    ((c_phi, s_phi), (c_beta, s_beta)) = values = _chain_cos_sin(*primals)
     d_phi, d_beta = tangents
     return values, ((-s_phi * d_phi, c_phi * d_phi), (-s_beta * d_beta, c_beta * d_beta))
 

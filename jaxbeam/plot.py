@@ -695,7 +695,7 @@ def animate(
 
     def render(k):
         canvas.restore_region(background)
-        for artist in draw(k):
+        for artist in sorted(draw(k), key=lambda a: a.get_zorder()):  # stable: equal z-orders keep their order
             fig.draw_artist(artist)
         return Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3])
 

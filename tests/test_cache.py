@@ -11,10 +11,14 @@ import pytest
 
 import jaxbeam as jb
 from jaxbeam import cache
+from jaxbeam.cli import main
 
 
 def test_cache_directory_comes_from_the_environment_in_order(monkeypatch, tmp_path):
     monkeypatch.delenv(cache.CACHE_ENV, raising=False)
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(tmp_path / "jax"))
+    assert cache.default_cache_dir() is None  # the user's own JAX cache setting wins
+    monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
     assert cache.default_cache_dir() == tmp_path / "xdg" / "jaxbeam" / "xla"
     monkeypatch.delenv("XDG_CACHE_HOME")
@@ -68,3 +72,12 @@ def test_a_second_process_loads_what_the_first_compiled(tmp_path):
     entries = sorted(p.name for p in (tmp_path / "xla").iterdir())
     assert entries, "the first process stored nothing"
     assert "hits 0" in runs[0].stdout and "hits 0" not in runs[1].stdout
+
+
+def test_a_cache_that_cannot_be_made_is_a_warning_on_the_command_line(monkeypatch, tmp_path, capsys):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    monkeypatch.setenv(cache.CACHE_ENV, str(blocker / "below"))
+    assert main(["config", "--example"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("jaxbeam config: warning: compilation cache off: cannot create")

@@ -80,3 +80,14 @@ def test_chain_cos_sin_is_exact_alone_and_batched_with_derivatives_of_every_orde
 
     check_grads(flat, (phi, beta), order=3, modes=("fwd", "rev"))
     assert dh.cos_sin(0.0) == (1.0, 0.0)  # a Python angle keeps the chain's literal zeros
+
+
+def test_integer_angles_and_infinite_python_angles_are_accepted():
+    """Integer junction angles differentiate (no float0 tangents reach the custom JVP); an infinite Python angle
+    gives NaN like jnp.cos, not a math domain error."""
+    f = jb.Formation()
+    grad = jax.grad(lambda p: dh.contact_points(f, p, jnp.zeros(2, int), jnp.zeros((2, 2))).sum())(
+        jnp.array([0.0, 0.0, 0.3])
+    )
+    assert bool(jnp.all(jnp.isfinite(grad)))
+    assert all(bool(jnp.isnan(v)) for v in dh.cos_sin(float("inf")))

@@ -358,7 +358,16 @@ def test_animation_is_a_wide_gif_with_a_time_stamp(run, tmp_path):
         assert gif.format == "GIF" and gif.size[0] >= 800 and gif.n_frames == 4
         first = np.asarray(gif.convert("RGB"))
         gif.seek(3)
-        assert np.abs(np.asarray(gif.convert("RGB")).astype(int) - first).sum() > 0  # it moves
+        last = np.asarray(gif.convert("RGB")).astype(int)
+        assert np.abs(last - first).sum() > 0  # it moves
+    # the blitted last frame is the figure drawn whole at that sample (z-order kept: the beam over the bodies)
+    fig, draw = plot._emulator_scene(run.f, run.emu, track=run.track)
+    draw(t.size - 1)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    whole = np.asarray(canvas.buffer_rgba())[..., :3].astype(int)
+    assert whole.shape == last.shape
+    assert np.mean(np.max(np.abs(whole - last), -1) > 48) < 2e-4  # beyond the palette's rounding
     assert [p.name for p in tmp_path.iterdir()] == ["emulator.gif"]
     with pytest.raises(ValueError, match="frames=0"):
         plot.animate(run.f, run.emu, tmp_path / "x.gif", frames=0)
