@@ -24,17 +24,10 @@ import sys
 import threading
 import time
 
+from _cpu_devices import split_cpu
 
-def _cpu_devices(argv) -> int:
-    """``--cpu-devices N`` must take effect before JAX starts, so it is read ahead of the other arguments."""
-    parser = argparse.ArgumentParser(add_help=False)
-    parser.add_argument("--cpu-devices", type=int, default=os.cpu_count() or 1)
-    return parser.parse_known_args(argv)[0].cpu_devices
-
-
-if __name__ == "__main__" and _cpu_devices(sys.argv[1:]) > 1:
-    flags = os.environ.get("XLA_FLAGS", "")
-    os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={_cpu_devices(sys.argv[1:])}"
+if __name__ == "__main__":
+    split_cpu(sys.argv[1:])
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
