@@ -1,5 +1,11 @@
 """Time-optimal profiles: duration and solve time per backend vs toppra, same process, over a grid of limits;
-CasADi at 500 spans; batched optax over 256 formations vs 256 sequential toppra solves.
+duration vs spans on adaptive and uniform breaks; a second track; CasADi at 500 spans; batched optax over 256
+formations vs 256 sequential toppra solves.
+
+The C2 gap is measured against toppra converged in its grid: toppra's time falls as its grid refines (16.780,
+16.774, 16.770, 16.769 s at 500, 1000, 2000, 4000 points on the default course at 14 rad/s, 10 rad/s²; 13.00 →
+12.90 s on the waypoint track), so its 500-point time is no lower bound. Reported: over toppra at 4000 points
+("_over_toppra_fine") and over its Richardson limit 2·T(4000) − T(2000) ("_over_toppra_limit").
 
 Solver set-up (CasADi's symbolic NLP build, XLA compilation) is reported apart from solve time.
 Run: ``python benchmarks/optimize.py [--batch 256] [--cpu-devices N] [--repeats 5]``. Prints JSON. The batched
@@ -39,6 +45,7 @@ TARGETS = {
     "optax_first_call_fresh_process_max_s": 2.0,
     "casadi_500_spans_warm_max_s": 0.5,
     "c2_over_toppra_at_default_max": 0.002,
+    "backends_max_difference": 0.002,
     "batched_optax_over_sequential_toppra_max": 0.25,
 }
 
@@ -69,6 +76,22 @@ def toppra_solve(table, limits, grid=500):
     return duration, time.perf_counter() - t0
 
 
+def toppra_converged(table, limits) -> dict:
+    """toppra at 2000 and 4000 grid points and the Richardson limit of its first-order convergence."""
+    coarse, fine = (toppra_lower_bound(table, limits, grid=g) for g in (2000, 4000))
+    return {"toppra_fine_s": fine, "toppra_limit_s": 2 * fine - coarse}
+
+
+def gaps(duration, reference) -> dict:
+    return {
+        "over_toppra_fine": duration / reference["toppra_fine_s"] - 1,
+        "over_toppra_limit": duration / reference["toppra_limit_s"] - 1,
+    }
+
+
+WAYPOINTS = [[0.0, 0.0], [2.0, 0.0], [2.5, 1.5], [0.5, 2.5]]  # a second track: three turns of 0.4 m radius
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--batch", type=int, default=256)
@@ -97,11 +120,38 @@ def main(argv=None):
             limits = jb.WheelLimits(rate, accel)
             row = {"max_rate": rate, "max_accel": accel}
             row["toppra_s"], row["toppra_solve_s"] = toppra_solve(table, limits)
+            row.update(toppra_converged(table, limits))
             for backend in ("casadi", "optax"):
                 res = opt.time_optimal(f, track, limits, backend=backend, spans=args.spans)
                 row[f"{backend}_s"], row[f"{backend}_solve_s"] = float(res.duration), res.solve_time_s
                 row[f"{backend}_over_toppra"] = float(res.duration) / row["toppra_s"] - 1
+                row.update({f"{backend}_{k}": v for k, v in gaps(float(res.duration), row).items()})
+            res = opt.time_optimal(f, track, limits, backend="casadi", spans=args.spans, knot_placement="uniform")
+            row.update({f"casadi_uniform_{k}": v for k, v in gaps(float(res.duration), row).items()})
+            row["optax_over_casadi"] = row["optax_s"] / row["casadi_s"] - 1
             out["grid"].append(row)
+    out["duration_vs_spans"] = []  # the tightest case of the grid
+    limits = jb.WheelLimits(14.0, 10.0)
+    reference = toppra_converged(table, limits)
+    for spans in (60, 120, 200, 500):
+        for placement in ("adaptive", "uniform"):
+            row = {"spans": spans, "knot_placement": placement, **reference}
+            for backend in ("casadi", "optax"):
+                res = opt.time_optimal(f, track, limits, backend=backend, spans=spans, knot_placement=placement)
+                row[f"{backend}_s"], row[f"{backend}_solve_s"] = float(res.duration), res.solve_time_s
+                row.update({f"{backend}_{k}": v for k, v in gaps(float(res.duration), reference).items()})
+            out["duration_vs_spans"].append(row)
+    out["waypoint_track"] = []
+    other = jb.track_from_waypoints(WAYPOINTS, 0.4)
+    other_table = path_table(f, other)
+    for limits in (jb.WheelLimits(14.0, 10.0), jb.WheelLimits(8.0, 20.0)):
+        row = {"max_rate": limits.max_rate, "max_accel": limits.max_accel, **toppra_converged(other_table, limits)}
+        row["toppra_500_s"] = toppra_solve(other_table, limits)[0]
+        for backend in ("casadi", "optax"):
+            res = opt.time_optimal(f, other, limits, backend=backend, spans=args.spans)
+            row[f"{backend}_s"] = float(res.duration)
+            row.update({f"{backend}_{k}": v for k, v in gaps(float(res.duration), row).items()})
+        out["waypoint_track"].append(row)
     limits = jb.WheelLimits(10.0, 20.0)
     opt.time_optimal(f, track, limits, backend="casadi", spans=500)  # build the 500-span NLP
     res = opt.time_optimal(f, track, limits, backend="casadi", spans=500)
@@ -112,6 +162,7 @@ def main(argv=None):
         "wall_s": time.perf_counter() - t0,
         "duration_s": float(res.duration),
         "over_toppra": float(res.duration) / toppra_solve(table, limits)[0] - 1,
+        "over_toppra_fine": float(res.duration) / toppra_converged(table, limits)["toppra_fine_s"] - 1,
     }
     hs = np.linspace(0.05, 0.3, args.batch)
     fs = jb.stack([jb.Formation(hitch_offset=h) for h in hs])
@@ -138,7 +189,11 @@ def main(argv=None):
         "runs": runs,
         "max_optax_over_toppra": float(np.max(np.asarray(res.duration) / np.array([t[0] for t in top]) - 1)),
     }
-    out["c2_over_toppra_at_default"] = max(max(r["casadi_over_toppra"], r["optax_over_toppra"]) for r in out["grid"])
+    over = [r[f"{b}_over_toppra_fine"] for r in out["grid"] for b in ("casadi", "optax")]
+    out["c2_over_toppra_at_default"] = max(over)  # over toppra at 4000 points
+    out["c2_over_toppra_at_default_min"] = min(over)  # never below: ≥ 0 up to toppra's own convergence
+    out["c2_over_toppra_limit_min"] = min(r[f"{b}_over_toppra_limit"] for r in out["grid"] for b in ("casadi", "optax"))
+    out["backends_max_difference"] = max(abs(r["optax_over_casadi"]) for r in out["grid"])
     text = emit(out)
     if args.out:
         with open(f"{args.out}.tmp", "w") as fh:

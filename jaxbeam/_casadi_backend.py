@@ -7,8 +7,9 @@ value + slope·(s/Δs − k), clamped to the table) by a gather from the table's
 re-check agree to round-off. Variables are x = (c, T, s_p): the spline coefficients, the duration and the path
 positions at the check points, chained by s_{p+1} = s_p + T·(ΔS_p c) so every row is sparse (about 20 non-zeros
 per check point). The table's cells, its station step and the limits are the NLP's parameters, so one solver per
-set of check points (and table size, wheel count, limit kinds, IPOPT options) is built once and reused by later
-solves in the process, whatever the formation, track or limit values (:func:`_solver`).
+set of breaks and check points (and table size, wheel count, limit kinds, IPOPT options) is built once and reused
+by later solves in the process, whatever the formation, track or limit values (:func:`_solver`): on uniform or
+given breaks always; adaptive breaks are placed per problem, so there a solver is reused only for the same problem.
 
 The limits are semi-infinite (they must hold at every τ), so the check points are refined by an exchange
 method: after each solve the limits are re-checked on the final re-check's points (10 a span, more on coarse
@@ -103,7 +104,7 @@ def _solver(basis, stations, wheels, kinds, ipopt):
     if not hasattr(_CACHE, "solvers"):
         _CACHE.solvers = OrderedDict()
     cache = _CACHE.solvers
-    key = (basis.spans, basis.tau.tobytes(), stations, wheels, kinds, repr(sorted(ipopt.items())))
+    key = (basis.breaks.tobytes(), basis.tau.tobytes(), stations, wheels, kinds, repr(sorted(ipopt.items())))
     if key in cache:
         cache.move_to_end(key)
         return cache[key]
@@ -174,7 +175,7 @@ def solve(table, basis, length, limits, c0, d0, options):
         "mu_strategy": "adaptive",
         **dict(options.get("ipopt", {})),
     }
-    dense = recheck_basis(basis.spans)  # refine on the points of the final re-check
+    dense = recheck_basis(basis.breaks)  # refine on the points of the final re-check
     tol = float(options.get("refine_tol", 1e-4))
     c, duration = np.asarray(c0, float), float(d0)
     iterations, raw, warm = 0, "unknown", {}

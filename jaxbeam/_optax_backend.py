@@ -30,10 +30,11 @@ import numpy as np
 import optax
 
 from jaxbeam import _spline
+from jaxbeam._compile import quick_jit
 from jaxbeam._devices import shard_map, spread
-from jaxbeam._phase_plane import best_start
+from jaxbeam._phase_plane import best_start, breaks_for
 from jaxbeam._status import Status
-from jaxbeam._time_scaling import Gains, log_slowdowns
+from jaxbeam._time_scaling import Gains, local_violation, log_slowdowns, recheck_per_span
 from jaxbeam.limits import TracedLimits
 
 
@@ -44,13 +45,13 @@ def log_scaled_duration(c, gains, local, limits, length, temperature):
     return jnp.log(duration) + temperature * jax.nn.logsumexp(logs / temperature)
 
 
-T_END = 2e-4  # final log-sum-exp temperature (duration_gradient differentiates the objective at it)
+T_END = 2e-4  # final log-sum-exp temperature
 
 
-def dense_basis(spans, points_per_span):
-    """The grid on which the solve checks the exact objective and time-scales at the end: ``points_per_span``
-    points per span, at least 10 (:func:`jaxbeam.optimize.duration_gradient` differentiates on it too)."""
-    return _spline.local_basis(spans, max(10, int(points_per_span)))
+def dense_points(points_per_span) -> int:
+    """Points a span of the grid on which the solve checks the exact objective and time-scales at the end:
+    ``points_per_span``, at least 10 (:func:`jaxbeam.optimize.duration_gradient` differentiates on it too)."""
+    return max(10, int(points_per_span))
 
 
 def _top_points(x, m):
@@ -68,15 +69,27 @@ def _cosine(x):
     return 0.05 + 0.95 * 0.5 * (1 + jnp.cos(jnp.pi * jnp.minimum(x, 1.0)))
 
 
-def _solve_one(table, length, lr, t_start, t_end, tol, max_steps, *, active, patience, dense, limits, anneal, chunk):
-    """Adam in chunks of ``chunk`` steps, each followed by a check of the exact objective log(T·k) on the
-    ``dense`` grid, until over the last ``patience`` checks the best value improved by less than ``tol`` per 100
-    steps (or ``max_steps``); returns the best iterate, exactly time-scaled. The temperature anneals
-    geometrically from ``t_start`` to ``t_end`` over ``anneal`` steps while the learning rate follows a cosine
-    from lr to lr/20, where both then stay. Between checks the gradient sees only each span's ``active`` dense
-    points that were nearest their limits at the last check (every point when ``active`` ≥ the grid's)."""
+def _solve_one(
+    table, breaks, length, lr, t_start, t_end, tol, max_steps, *, active, patience, pps, limits, anneal, chunk
+):
+    """On the spline's ``breaks`` (spans + 1,), Adam in
+    chunks of ``chunk`` steps, each followed by a check of the exact objective log(T·k) on the dense grid (``pps``
+    points a span), until over the last ``patience`` checks the best value improved by less than ``tol`` per 100
+    steps (or ``max_steps``). The temperature anneals geometrically from ``t_start`` to ``t_end`` over ``anneal``
+    steps while the learning rate follows a cosine from lr to lr/20, where both then stay. Between checks the
+    gradient sees only each span's ``active`` dense points that were nearest their limits at the last check
+    (every point when ``active`` ≥ the grid's).
+
+    Returns:
+        (c, T) of the best iterate exactly time-scaled on the dense grid and the final re-check's, log k of that
+        scaling, the steps taken, converged, the breaks (spans + 1,), the largest limit excess on the re-check grid.
+    """
     gains = Gains.of(table, limits.max_jerk is not None)
-    c0 = best_start(table, gains, limits, dense, length)
+    dense = _spline.local_basis(breaks, pps)
+    c0 = best_start(table, gains, limits, breaks, dense, length)
+    # Adam moves every coefficient alike, but on a short span a coefficient's step moves the acceleration
+    # ~1/width more: steps in proportion to each function's support (all 1 on uniform breaks)
+    precondition = dense.w / jnp.mean(dense.w)
     grad = jax.grad(log_scaled_duration)
     opt = optax.chain(optax.scale_by_adam(), optax.scale_by_schedule(lambda n: -lr * _cosine(n / anneal)))
 
@@ -97,6 +110,7 @@ def _solve_one(table, length, lr, t_start, t_end, tol, max_steps, *, active, pat
             c, opt_state = state
             temperature = jnp.maximum(t_end, t_start * (t_end / t_start) ** (n / anneal))
             updates, opt_state = opt.update(grad(c, gains, points, limits, length, temperature), opt_state, c)
+            updates = updates * precondition
             c = optax.projections.projection_non_negative(optax.apply_updates(c, updates))
             return (c / jnp.mean(c), opt_state), None
 
@@ -116,29 +130,43 @@ def _solve_one(table, length, lr, t_start, t_end, tol, max_steps, *, active, pat
     start = (c0, opt.init(c0), jnp.asarray(0, jnp.int32), c0, jnp.full(patience + 1, v0), logs0, jnp.asarray(False))
     _, _, n, c, _, _, done = jax.lax.while_loop(going, run_chunk, start)
     duration, logs = log_slowdowns(c, gains, dense, limits, length)  # exact scaling on the dense grid
-    k = jnp.exp(jnp.max(logs))
-    return c / k, duration * k, jnp.max(logs), n, done
+    log_k = jnp.max(logs)
+    recheck = _spline.local_basis(breaks, recheck_per_span(dense.spans))  # and on the final re-check's
+    if recheck.pps != dense.pps:
+        log_k = jnp.maximum(log_k, jnp.max(log_slowdowns(c, gains, recheck, limits, length)[1]))
+    k = jnp.exp(log_k)
+    c, duration = c / k, duration * k
+    return c, duration, log_k, n, done, breaks, local_violation(c, gains, recheck, limits, length)
 
 
-_STATIC = ("active", "patience", "dense", "anneal", "chunk", "batch_size", "mesh")  # max_steps is traced
+_STATIC = (
+    "active",
+    "patience",
+    "pps",
+    "anneal",
+    "chunk",
+    "batch_size",
+    "mesh",
+)  # max_steps is traced
 
 
 @partial(jax.jit, static_argnames=_STATIC)  # throughput-bound: XLA's default emitters
-def _solve_batch(tables, scalars, limits, *, active, patience, dense, anneal, chunk, batch_size, mesh):
+def _solve_batch(tables, breaks, scalars, limits, *, active, patience, pps, anneal, chunk, batch_size, mesh):
     """The batch in one compiled loop, ``batch_size`` formations vmapped at a time (``lax.map``), so each group
     stops at its own convergence rather than at the slowest formation's. With a ``mesh`` (several devices) each
     device maps over its own slice of the batch (``shard_map``)."""
 
-    def mapped(tables, scalars, limits):
-        fixed = dict(active=active, patience=patience, dense=dense, anneal=anneal, chunk=chunk)
+    def mapped(tables, breaks, scalars, limits):
+        fixed = dict(active=active, patience=patience, pps=pps)
+        fixed.update(anneal=anneal, chunk=chunk)
         run = partial(_solve_one, limits=limits, **fixed)
-        return jax.lax.map(lambda tab: run(tab, *scalars), tables, batch_size=batch_size)
+        return jax.lax.map(lambda x: run(*x, *scalars), (tables, breaks), batch_size=batch_size)
 
     if mesh is None:
-        return mapped(tables, scalars, limits)
+        return mapped(tables, breaks, scalars, limits)
     batch, whole = jax.sharding.PartitionSpec("batch"), jax.sharding.PartitionSpec()
-    sharded = shard_map(mapped, mesh=mesh, in_specs=(batch, whole, whole), out_specs=batch)
-    return sharded(tables, scalars, limits)
+    sharded = shard_map(mapped, mesh=mesh, in_specs=(batch, batch, whole, whole), out_specs=batch)
+    return sharded(tables, breaks, scalars, limits)
 
 
 def _check_options(opts):
@@ -177,11 +205,11 @@ def resolve_options(options, limits, points_per_span) -> dict:
     # 6-25% faster than 1 across noisy runs); accelerators want wide vmaps
     batch_size = 4 if jax.default_backend() == "cpu" else 256
     defaults = dict(
-        max_steps=4000, anneal=30, chunk=5, lr=0.002, t_start=0.008, t_end=T_END, tol=1e-4, batch_size=batch_size
+        max_steps=4000, anneal=30, chunk=5, lr=0.001, t_start=0.008, t_end=T_END, tol=1e-4, batch_size=batch_size
     )
     defaults.update(active_points=4, patience=4)
     if limits.max_jerk is not None:
-        pps = max(10, int(points_per_span))  # dense_basis's points a span
+        pps = dense_points(points_per_span)
         defaults.update(anneal=3000, chunk=100, lr=0.01, t_start=0.05, active_points=pps, patience=1)
     unknown = sorted(set(options) - set(defaults))
     if unknown:
@@ -191,13 +219,27 @@ def resolve_options(options, limits, points_per_span) -> dict:
     return opts
 
 
-def solve(tables, spans, length, limits, opts, points_per_span):
-    """Batched solve: returns (c (B, M), T (B,), statuses, messages, Adam steps (B,)), statuses a tuple of
+@quick_jit(static_argnames=("spans", "adaptive"))
+def _placed(tables, limits, *, spans, adaptive):
+    return jax.vmap(lambda table: breaks_for(table, limits, spans, adaptive))(tables)
+
+
+def solve(tables, spans, length, limits, opts, points_per_span, placement):
+    """Batched solve on breaks placed by ``placement`` (``"adaptive"``, ``"uniform"``, or given breaks (spans + 1,)
+    or (B, spans + 1)): returns (c (B, M), T (B,), statuses, messages, Adam steps (B,), breaks (B, spans + 1),
+    the splines' largest limit excess on the re-check grid (B,)), statuses a tuple of
     :class:`~jaxbeam._status.Status`; ``opts`` from :func:`resolve_options`."""
     max_steps, tol = int(opts["max_steps"]), float(opts["tol"])
-    tables, mesh, count = spread(tables)
+    batch = np.shape(tables.s)[0]
+    if isinstance(placement, str):  # placed on the whole batch before it is spread over devices: a formation's
+        # breaks then never depend on how many devices share the batch (fused batched code rounds differently)
+        breaks = _placed(tables, TracedLimits.of(limits), spans=int(spans), adaptive=placement == "adaptive")
+    else:
+        breaks = jnp.asarray(np.broadcast_to(np.asarray(placement, float), (batch, spans + 1)))
+    (tables, breaks), mesh, count = spread((tables, breaks))
     out = _solve_batch(
         tables,
+        breaks,
         (
             *(jnp.asarray(float(x)) for x in (length, *(opts[k] for k in ("lr", "t_start", "t_end", "tol")))),
             jnp.asarray(max_steps, jnp.int32),
@@ -205,13 +247,13 @@ def solve(tables, spans, length, limits, opts, points_per_span):
         TracedLimits.of(limits),
         active=int(opts["active_points"]),
         patience=int(opts["patience"]),
-        dense=dense_basis(spans, points_per_span),
+        pps=dense_points(points_per_span),
         anneal=int(opts["anneal"]),
         chunk=int(opts["chunk"]),
         batch_size=int(opts["batch_size"]),
         mesh=mesh,
     )
-    c, duration, log_k, steps, done = (np.asarray(x)[:count] for x in out)
+    c, duration, log_k, steps, done, breaks, violation = (np.asarray(x)[:count] for x in out)
     ok = np.isfinite(duration) & np.all(np.isfinite(c), axis=-1) & np.isfinite(np.asarray(log_k))
     ended = (Status.MAX_ITERATIONS, Status.CONVERGED)
     status = tuple(ended[bool(d)] if o else Status.FAILED for o, d in zip(ok, done, strict=True))
@@ -226,4 +268,5 @@ def solve(tables, spans, length, limits, opts, points_per_span):
             )
         return f"the optax solve produced NaN/inf: {status.advice}"
 
-    return c, duration, status, tuple(message(st, int(n)) for st, n in zip(status, steps, strict=True)), steps
+    messages = tuple(message(st, int(n)) for st, n in zip(status, steps, strict=True))
+    return c, duration, status, messages, steps, breaks, violation

@@ -78,32 +78,80 @@ def phase_plane(table, limits):
     return jnp.concatenate([zero[None], b])
 
 
-def phase_plane_guess(table, limits, spans):
-    """Speed shape c (M,) (mean 1): :func:`phase_plane` delayed by SHIFT spans at each end and sampled at the
-    spline's Greville points."""
+ADAPT_SHARE = 0.7  # share of the spans placed where the phase-plane profile's acceleration jumps
+ADAPT_WIDTH = 0.1  # their spread around each jump, in uniform spans (the std of a Gaussian)
+_BINS_PER_SPAN = 16  # resolution, a span, of the knot density
+
+
+def adaptive_breaks(table, limits, spans: int):
+    """Spline breaks (spans + 1,) in τ placed where the time-optimal profile switches between limits.
+
+    Without a jerk bound the fastest profile is bang–bang in the path acceleration s̈: it jumps wherever the
+    active limit changes (leaving rest, reaching a rate limit, braking into a corner), and a C2 spline rounds each
+    jump over about a span, losing a fraction of a span's time there. So the breaks equidistribute a density:
+    (1 − ADAPT_SHARE) uniform, plus ADAPT_SHARE in proportion to the jumps of the :func:`phase_plane` profile's
+    s̈ (the total variation of s̈ near each τ, the rests at both ends included), each spread by a Gaussian of
+    ADAPT_WIDTH uniform spans. On the corner course this takes the C2 minimum time from +1.0% above toppra's
+    (non-C2) bound to under +0.1% at 200 spans. Uniform breaks wherever the plan is not finite.
+
+    Args:
+        table: the path table. limits: ``TracedLimits`` (rate and acceleration; a jerk limit is not in the plan).
+        spans: spline spans (static).
+    """
+    b = phase_plane(table, limits)
+    ds, tiny = table.s[1] - table.s[0], 1e-9
+    speed = jnp.sqrt(b)
+    zero = jnp.zeros((1,), b.dtype)
+    t = jnp.concatenate([zero, jnp.cumsum(2 * ds / jnp.maximum(speed[1:] + speed[:-1], tiny))])
+    accel = jnp.concatenate([zero, (b[1:] - b[:-1]) / (2 * ds), zero])  # s̈ per cell, at rest outside
+    jumps = jnp.concatenate([zero, jnp.cumsum(jnp.abs(accel[1:] - accel[:-1]))])  # total variation up to τ_k
+    bins = _BINS_PER_SPAN * spans
+    edges = jnp.linspace(0.0, 1.0, bins + 1, dtype=b.dtype)
+    below = jumps[jnp.searchsorted(t / t[-1], edges, side="left", method="compare_all")]
+    below = below.at[-1].set(jumps[-1])  # the stop at τ = 1 belongs to the last bin
+    mass = below[1:] - below[:-1]  # per bin. Elementwise ops, gathers and shifted sums only (no scatter or
+    # convolution, whose batched forms sum in another order): a formation's breaks do not depend on its batch
+    sigma = ADAPT_WIDTH * _BINS_PER_SPAN
+    reach = int(4 * sigma)
+    kernel = np.exp(-0.5 * (np.arange(-reach, reach + 1) / sigma) ** 2)
+    padded = jnp.pad(mass, reach)
+    mass = sum(float(k) * padded[i : i + bins] for i, k in enumerate(kernel / kernel.sum()))
+    cumulative = jnp.concatenate([zero, jnp.cumsum(mass)])  # (its last entry, not a sum: one summation order)
+    cdf = (1 - ADAPT_SHARE) * edges + ADAPT_SHARE * cumulative / jnp.maximum(cumulative[-1], tiny)
+    uniform = jnp.asarray(_spline.uniform_breaks(spans), b.dtype)
+    breaks = jnp.interp(uniform, cdf, edges)
+    breaks = breaks.at[0].set(0.0).at[-1].set(1.0)
+    ok = jnp.all(jnp.isfinite(cdf)) & jnp.all(breaks[1:] > breaks[:-1])  # a NaN anywhere in the plan: uniform
+    return jnp.where(ok, breaks, uniform)
+
+
+def phase_plane_guess(table, limits, breaks):
+    """Speed shape c (M,) (mean 1) on the spline's ``breaks`` (spans + 1,): :func:`phase_plane` delayed by SHIFT
+    end spans at each end and sampled at the spline's Greville points."""
     ds, tiny = table.s[1] - table.s[0], 1e-9
     speed = jnp.sqrt(phase_plane(table, limits))
     zero = jnp.zeros((), speed.dtype)
     t = jnp.concatenate([zero[None], jnp.cumsum(2 * ds / jnp.maximum(speed[1:] + speed[:-1], tiny))])
     # the spline's first and last three coefficients are pinned at 0 (C2 rest), so it leaves rest about
-    # SHIFT spans later than the phase-plane profile: sample that profile on the remaining time
-    shift = SHIFT / spans
-    tau = np.clip((_spline.greville(spans) - shift) / (1 - 2 * shift), 0.0, 1.0)
-    c = jnp.interp(jnp.asarray(tau) * t[-1], t, speed)
+    # SHIFT end spans later than the phase-plane profile: sample that profile on the remaining time
+    first, last = SHIFT * (breaks[1] - breaks[0]), SHIFT * (breaks[-1] - breaks[-2])
+    tau = jnp.clip((_spline.greville(breaks) - first) / (1 - first - last), 0.0, 1.0)
+    c = jnp.interp(tau * t[-1], t, speed)
     return c / jnp.mean(c)
 
 
-def best_start(table, gains: Gains, limits: TracedLimits, dense: _spline.LocalBasis, length):
+def best_start(table, gains: Gains, limits: TracedLimits, breaks, dense: _spline.LocalBasis, length):
     """The phase-plane start with the least exactly time-scaled duration (on ``dense``) among versions planned
     with reduced acceleration limits (ACCEL_SCALES, or JERK_ACCEL_SCALES under a jerk limit): c (M,), mean 1.
 
     Args:
         table: the path table. gains: its :class:`~jaxbeam._time_scaling.Gains`. limits: traced limits.
-        dense: the span-local grid the durations are compared on. length: track length, m.
+        breaks: the spline's breaks (spans + 1,). dense: the span-local grid on them that the durations are
+            compared on. length: track length, m.
     """
 
     def candidate(scale):
-        c = phase_plane_guess(table, limits._replace(max_accel=limits.max_accel * scale), dense.spans)
+        c = phase_plane_guess(table, limits._replace(max_accel=limits.max_accel * scale), breaks)
         duration, logs = log_slowdowns(c, gains, dense, limits, length)
         return c, jnp.log(duration) + jnp.max(logs)
 
@@ -112,15 +160,43 @@ def best_start(table, gains: Gains, limits: TracedLimits, dense: _spline.LocalBa
     return cands[jnp.argmin(values)]
 
 
+def breaks_for(table, limits, spans: int, adaptive: bool, given=None):
+    """The spline's breaks (spans + 1,): :func:`adaptive_breaks` when ``adaptive``, else ``given`` (a user's
+    breaks, or uniform ones when ``None``); JAX, traceable (the optax solve places them per formation inside its
+    compiled loop).
+
+    Under a jerk limit adaptive breaks are uniform: s̈ may then change only at max_jerk, so the optimum has no
+    jumps to resolve, and spans shrunk around the phase plane's jumps (which ignores the jerk limit) made the
+    optax solve's jerk rows ill-conditioned (durations 30-60% longer, measured on two tracks)."""
+    uniform = jnp.asarray(_spline.uniform_breaks(spans), table.s.dtype)
+    if adaptive and limits.max_jerk is None:
+        return adaptive_breaks(table, limits, spans)
+    return uniform if given is None or adaptive else jnp.asarray(given, table.s.dtype)
+
+
 @quick_jit(static_argnames=("spans",))
-def _best_start(table, limits, length, spans):
+def _adaptive(table, limits, spans):
+    return breaks_for(table, limits, spans, True)
+
+
+def spline_breaks(table, limits, spans: int, placement) -> np.ndarray:
+    """The breaks (spans + 1,) of one formation as float64 NumPy (for the CasADi backend) for a knot
+    ``placement``: ``"adaptive"``, ``"uniform"`` or given breaks (validated by the caller)."""
+    if isinstance(placement, str) and placement == "adaptive":
+        return _spline.as_breaks(np.asarray(_adaptive(table, TracedLimits.of(limits), spans), float))
+    return _spline.as_breaks(spans if isinstance(placement, str) else placement)
+
+
+@quick_jit
+def _best_start(table, limits, length, breaks):
     gains = Gains.of(table, limits.max_jerk is not None)
-    return best_start(table, gains, limits, _spline.local_basis(spans, 10), length)
+    return best_start(table, gains, limits, breaks, _spline.local_basis(breaks, 10), length)
 
 
 def initial_guess(table, basis: _spline.SplineBasis, length: float, limits):
     """A feasible start for the CasADi solve: :func:`best_start` on the spline, time-scaled so that every limit
     holds at ``basis``' check points and one is reached. Returns ``(c (M,), duration)``."""
-    c = np.asarray(_best_start(table, TracedLimits.of(limits), float(table.s[-1]), basis.spans), float)
+    breaks = jnp.asarray(basis.breaks)
+    c = np.asarray(_best_start(table, TracedLimits.of(limits), float(table.s[-1]), breaks), float)
     c, duration, _ = time_scale(c, length / float(basis.w @ c), table, basis, limits, speed_up=True)
     return c, duration

@@ -30,7 +30,7 @@ __all__ = [
     "CheckPoints",
     "Gains",
     "constraint_rows",
-    "dense_violation",
+    "local_violation",
     "log_slowdowns",
     "point_violations",
     "profile_violation",
@@ -179,26 +179,11 @@ def recheck_per_span(spans: int) -> int:
     return max(10, -(-RECHECK_POINTS // int(spans)))
 
 
-def recheck_basis(spans: int) -> _spline.SplineBasis:
-    """The final re-check's points as a :class:`~jaxbeam._spline.SplineBasis` (:func:`recheck_per_span` a span)."""
-    return _spline.basis(spans, recheck_per_span(spans))
-
-
-def dense_violation(c, duration, tables, spans: int, limits):
-    """Largest relative limit excess of each profile on :func:`recheck_basis`' points, (B,): the re-check by
-    :func:`constraint_rows` of a batch (``c`` (B, M), ``duration`` (B,), tables with a leading B axis)."""
-    return _dense_violation(c, duration, tables, recheck_basis(spans), TracedLimits.of(limits))
-
-
-@quick_jit(static_argnames=("dense",))
-def _dense_violation(c, duration, tables, dense, limits):
-    def one(ci, di, tab):
-        worst = jnp.max(constraint_rows(ci, di, tab, dense, limits))
-        if limits.max_speed is not None:
-            worst = jnp.maximum(worst, jnp.max(jnp.abs(dense.device["B0"] @ ci)) / limits.max_speed - 1.0)
-        return worst
-
-    return jax.vmap(one)(c, duration, tables)
+def recheck_basis(breaks) -> _spline.SplineBasis:
+    """The final re-check's points as a :class:`~jaxbeam._spline.SplineBasis` (:func:`recheck_per_span` a span)
+    on the spline's ``breaks`` (spans + 1,) (an integer: that many uniform spans)."""
+    breaks = _spline.as_breaks(breaks)
+    return _spline.basis(breaks, recheck_per_span(breaks.size - 1))
 
 
 class Gains(NamedTuple):
@@ -224,16 +209,13 @@ class Gains(NamedTuple):
         return interpolate(self.cells, self.ds, s)
 
 
-def log_slowdowns(c, gains: Gains, local, limits, length):
-    """T(c) = L/(w·c) and log k_p (P,) at the points of a span-local basis: the slow-down each point needs,
-    k_p = max over wheels and kinds of (|rate|/max_rate, (|accel|/max_accel)^½, (|jerk|/max_jerk)^⅓).
-
-    The max over a point's wheels is exact (the optax objective smooths only the one over points), which keeps
-    transcendentals to a few per point.
+def limit_ratios(c, gains: Gains, local, limits, length):
+    """T(c) = L/(w·c) and, per kind, the largest |rate|/max_rate, |accel|/max_accel (, |jerk|/max_jerk, and
+    |ṡ|/max_speed when those limits are set) over the wheels at each point of a span-local basis: a list of (P,).
 
     Args:
         c: free coefficients (M,). gains: the table's :class:`Gains`. local: a
-            :class:`~jaxbeam._spline.LocalBasis` or its :class:`~jaxbeam._spline.LocalPoints`. limits:
+            :class:`~jaxbeam._spline.LocalBasis` (all its points or a selection). limits:
             ``TracedLimits``. length: track length L, m.
     """
     duration = length / (jnp.asarray(local.w) @ c)
@@ -247,15 +229,34 @@ def log_slowdowns(c, gains: Gains, local, limits, length):
     def worst(kind):
         return reduce(jnp.maximum, [jnp.abs(w[kind]) for w in wheels])
 
+    ratios = [worst(0) / limits.max_rate, worst(1) / limits.max_accel]
+    if j is not None:
+        ratios.append(worst(2) / limits.max_jerk)
+    if limits.max_speed is not None:
+        ratios.append(jnp.abs(v) / limits.max_speed)
+    return duration, ratios
+
+
+def log_slowdowns(c, gains: Gains, local, limits, length):
+    """T(c) = L/(w·c) and log k_p (P,) at the points of a span-local basis: the slow-down each point needs,
+    k_p = max over wheels and kinds of (|rate|/max_rate, (|accel|/max_accel)^½, (|jerk|/max_jerk)^⅓, |ṡ|/max_speed).
+
+    The max over a point's wheels is exact (the optax objective smooths only the one over points), which keeps
+    transcendentals to a few per point. Arguments as for :func:`limit_ratios`.
+    """
+    duration, ratios = limit_ratios(c, gains, local, limits, length)
+    powers = [1, 2, 3][: 2 if limits.max_jerk is None else 3] + ([1] if limits.max_speed is not None else [])
+
     def log(x):  # finite at rest (x = 0), where no limit is near
         return jnp.log(x + 1e-30)
 
-    logk = jnp.maximum(log(worst(0) / limits.max_rate), log(worst(1) / limits.max_accel) / 2)
-    if j is not None:
-        logk = jnp.maximum(logk, log(worst(2) / limits.max_jerk) / 3)
-    if limits.max_speed is not None:  # the path speed scales like the rates: k ≥ v / max_speed
-        logk = jnp.maximum(logk, log(jnp.abs(v) / limits.max_speed))
-    return duration, logk
+    return duration, reduce(jnp.maximum, [log(r) / p for r, p in zip(ratios, powers, strict=True)])
+
+
+def local_violation(c, gains: Gains, local, limits, length):
+    """The largest relative excess over a limit, max |row|/limit − 1, at the points of a span-local basis (≤ 0
+    when every limit holds there): the re-check of :func:`limit_ratios`."""
+    return jnp.max(jnp.stack([jnp.max(r) for r in limit_ratios(c, gains, local, limits, length)[1]])) - 1.0
 
 
 @quick_jit
@@ -275,14 +276,20 @@ def _profile_excess(knots, coeffs, table, limits, tau):
     return worst - 1.0
 
 
-def profile_violation(profile, table, limits, spans: int):
+def profile_violation(profile, table, limits):
     """Largest relative limit excess of a returned :class:`~jaxbeam.profile.Profile` *as stored* — its own knots
-    and coefficients, in its own dtype — on :func:`recheck_per_span` times a span, through the chain rule on
-    ``table`` (in the same dtype): the re-check that a float32 result holds in float32. A batched profile gives
-    (B,)."""
-    tau = jnp.asarray(np.linspace(0.0, 1.0, recheck_per_span(spans) * spans + 1), profile.knots.dtype)
+    and coefficients, in its own dtype — on :func:`recheck_per_span` points a span of its own knots, through the
+    chain rule on ``table`` (in the same dtype): the re-check that a float32 result holds in float32. A batched
+    profile (and tables) gives (B,)."""
+    knots = np.asarray(profile.knots, float)
+    breaks = knots / knots[..., -1:]
+    per_span = recheck_per_span(breaks.shape[-1] - 1)
+    u = np.arange(per_span) / per_span
+    inner = breaks[..., :-1, None] + u * np.diff(breaks, axis=-1)[..., None]
+    tau = np.concatenate([inner.reshape(*breaks.shape[:-1], -1), np.ones((*breaks.shape[:-1], 1))], -1)
+    tau = jnp.asarray(np.minimum(tau, 1.0), profile.knots.dtype)
     traced = TracedLimits.of(limits, profile.knots.dtype)
     if profile.knots.ndim == 1:
         return float(_profile_excess(profile.knots, profile.coeffs, table, traced, tau))
-    excess = jax.vmap(_profile_excess, in_axes=(0, 0, 0, None, None))
+    excess = jax.vmap(_profile_excess, in_axes=(0, 0, 0, None, 0))
     return np.asarray(excess(profile.knots, profile.coeffs, table, traced, tau))

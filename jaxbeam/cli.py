@@ -397,7 +397,13 @@ def cmd_optimize(args) -> int:
             print(f"[{done}/{total}] done: {optimize.STAGES[done - 1]}", file=sys.stderr, flush=True)
 
     res = optimize.time_optimal(
-        sc.formation, sc.track, limits, backend=args.backend, spans=args.spans, progress=progress
+        sc.formation,
+        sc.track,
+        limits,
+        backend=args.backend,
+        spans=args.spans,
+        progress=progress,
+        knot_placement=args.knots,
     )
     traj = jb.simulate(sc.formation, sc.track, res.profile, dt=float(res.duration) / (30 * args.spans))
     if not args.quiet:
@@ -409,6 +415,7 @@ def cmd_optimize(args) -> int:
         "message": res.message,
         "duration_s": float(res.duration),
         "spans": args.spans,
+        "knot_placement": res.problem.knot_placement,
         "iterations": int(res.iterations),
         "limits": {k: getattr(limits, k, None) for k in ("max_rate", "max_accel", "max_jerk", "max_speed")},
         "limits_hold": bool(getattr(res, "limits_hold", res.success)),
@@ -629,6 +636,12 @@ def _parser() -> argparse.ArgumentParser:
     op.add_argument("--max-speed", type=float, help="optional path-speed limit of M, m/s")
     op.add_argument("--backend", choices=("casadi", "optax"), default="casadi")
     op.add_argument("--spans", "--intervals", dest="spans", type=int, default=200, help="spline spans (default 200)")
+    op.add_argument(
+        "--knots",
+        choices=("adaptive", "uniform"),  # optimize.KNOT_PLACEMENTS (not imported: a fast --help)
+        default="adaptive",
+        help="spline spans placed where the limits switch (adaptive, default) or evenly (uniform)",
+    )
     op.add_argument("--quiet", action="store_true", help="no progress display")
     op.set_defaults(func=cmd_optimize)
     ct = sub.add_parser(

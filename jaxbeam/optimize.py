@@ -33,12 +33,10 @@ import numpy as np
 from jaxbeam import _casadi_backend, _optax_backend, _spline, manoeuvre, tracking
 from jaxbeam._checks import positive
 from jaxbeam._compile import quick_jit
-from jaxbeam._phase_plane import initial_guess
+from jaxbeam._phase_plane import initial_guess, spline_breaks
 from jaxbeam._status import Status
 from jaxbeam._time_scaling import (
-    Gains,
     constraint_rows,
-    dense_violation,
     point_violations,
     profile_violation,
     recheck_basis,
@@ -75,6 +73,7 @@ __all__ = [
 ]
 
 BACKENDS = ("casadi", "optax")
+KNOT_PLACEMENTS = ("adaptive", "uniform")
 STAGES = ("path table g(s)", "solve", "time-scaling and dense re-check")
 """The stages of :func:`time_optimal`: ``progress(done, len(STAGES))`` is called as each ends (so a CLI prints
 ``STAGES[done - 1]``)."""
@@ -89,7 +88,8 @@ class TimeOptimalProblem:
         spans: spline spans. points_per_span: check points a span in the solve. table_points, beta_f0: of the
             path table. check_tau: (P,) τ of the CasADi check points the multipliers belong to (refined by the
             solve; ``None`` for optax). t_end: the final log-sum-exp temperature of the optax objective (``None``
-            for CasADi).
+            for CasADi). knot_placement: ``"adaptive"``, ``"uniform"`` or ``"given"``. breaks: (spans + 1,) the spline's
+            breaks in τ = t/T that the coefficients belong to ((B, spans + 1) for a batch).
     """
 
     formation: Formation
@@ -101,6 +101,8 @@ class TimeOptimalProblem:
     beta_f0: object = None
     check_tau: np.ndarray | None = None
     t_end: float | None = None
+    knot_placement: str = "adaptive"
+    breaks: np.ndarray | None = None
 
     def table(self, formation: Formation | None = None) -> PathTable:
         """The path table of ``formation`` (default: the problem's) on this track (differentiable in it)."""
@@ -169,6 +171,32 @@ def _spans(spans, intervals, default):
     return int(spans)
 
 
+def _knot_placement(knot_placement):
+    """``(label, given breaks or None)``: ``"adaptive"``/``"uniform"``, or ``"given"`` and the breaks (spans + 1,)
+    or (B, spans + 1), each row strictly increasing from 0 to 1."""
+    if isinstance(knot_placement, str):
+        if knot_placement not in KNOT_PLACEMENTS:
+            raise ValueError(
+                f"knot_placement={knot_placement!r} is unknown; choose one of {KNOT_PLACEMENTS} or give breaks"
+            )
+        return knot_placement, None
+    try:
+        given = np.asarray(knot_placement, float)
+        rows = [_spline.as_breaks(row) for row in given.reshape(-1, given.shape[-1])] if given.ndim in (1, 2) else []
+    except (TypeError, ValueError, IndexError):
+        rows = []
+    if not rows:
+        raise ValueError(
+            f"knot_placement={knot_placement!r:.80} must be 'adaptive', 'uniform' or breaks: (spans + 1,) strictly "
+            "increasing values from 0 to 1 (e.g. an earlier result's problem.breaks), at least 6 spans"
+        )
+    return "given", given
+
+
+def _placement_of(problem):
+    return problem.breaks if problem.knot_placement == "given" else problem.knot_placement
+
+
 def _check_progress(progress):
     if progress is not None and not callable(progress):
         raise ValueError(f"progress={progress!r} must be None or a callable progress(done, total)")
@@ -201,6 +229,7 @@ def time_optimal(
     options: dict | None = None,
     progress: Callable[[int, int], None] | None = None,
     intervals: int | None = None,
+    knot_placement="adaptive",
 ) -> OptimizeResult:
     """The fastest rest-to-rest C2 profile along ``track`` whose wheel rates respect ``limits``.
 
@@ -209,17 +238,23 @@ def time_optimal(
         track: the exact path of M. limits: :class:`~jaxbeam.limits.WheelLimits`.
         backend: ``"casadi"`` (IPOPT) or ``"optax"`` (exact time-scaling penalty + Adam, batched with ``lax.map``).
         spans: spline spans, the optimisation grid (default 200; ``intervals=`` is its deprecated old name).
-        points_per_span: limit check points per span in the solve (default 1 for CasADi, which then adds points
-            where a 10-per-span re-check finds a limit exceeded; for optax the dense grid, at least 10, checked
-            every few steps and exactly time-scaled on at the end, of which the gradient sees each span's
-            ``active_points`` nearest their limits); the final time-scaling re-checks on 10 points per span (at
-            least 2000 points in all).
+        points_per_span: limit check points per span in the solve (CasADi: default 2 on adaptive breaks, 1 on
+            uniform ones, to which it adds points where a 10-per-span re-check finds a limit exceeded; optax: the
+            dense grid, at least 10, checked every few steps and exactly time-scaled on at the end, of which the
+            gradient sees each span's ``active_points`` nearest their limits); the final time-scaling re-checks
+            on 10 points per span (at least 2000 points in all).
         table_points: stations of the path table g(s). beta_f0: initial junction angles (n,) rad (default 0).
         options: backend options (casadi: ``ipopt`` dict, ``max_iter``, ``refine`` rounds, ``refine_tol``;
             optax: ``max_steps``, ``anneal``, ``chunk``, ``lr``, ``t_start``, ``t_end``, ``tol``,
             ``active_points``, ``patience``, ``batch_size``, see ``_optax_backend.resolve_options``; unknown keys
             are an error).
         progress: optional ``progress(done, total)``, called as each of the ``total = len(STAGES)`` stages ends.
+        knot_placement: where the spline's spans lie in τ = t/T: ``"adaptive"`` (default; per formation, dense
+            where the phase-plane profile's acceleration jumps, see :func:`jaxbeam._phase_plane.adaptive_breaks`:
+            the C2 optimum then comes within ~0.1% of toppra's non-C2 bound at 200 spans, against ~1% on uniform
+            spans), ``"uniform"``, or given breaks (spans + 1,) from 0 to 1 (with optax also (B, spans + 1), one
+            row a formation), e.g. an earlier result's ``problem.breaks``: held fixed, durations are then smooth
+            in the formation (finite differences, design loops); ``spans`` defaults to their count.
 
     Returns:
         :class:`OptimizeResult`; ``status``/``message`` say plainly when the solver did not converge.
@@ -230,7 +265,8 @@ def time_optimal(
         >>> res.status, round(float(res.duration), 1)  # doctest: +SKIP
         (<Status.CONVERGED: 'converged'>, 23.0)
     """
-    spans = _spans(spans, intervals, 200)
+    placement, given = _knot_placement(knot_placement)
+    spans = _spans(spans, intervals, 200 if given is None else given.shape[-1] - 1)
     _validate(formation, track, limits, backend, options)
     limits.require("max_accel", needed_by="time_optimal (without it the fastest profile jumps to full speed)")
     report = _check_progress(progress)
@@ -238,8 +274,13 @@ def time_optimal(
     batched = jnp.ndim(formation.beam_length) == 1
     if batched and backend != "optax":
         raise ValueError("a batch of formations needs backend='optax' (CasADi solves one formation at a time)")
-    if points_per_span is None:
-        points_per_span = 1 if backend == "casadi" else 10
+    if given is not None and (given.shape[-1] != spans + 1 or (given.ndim == 2 and backend != "optax")):
+        raise ValueError(
+            f"knot_placement: breaks of shape {given.shape} do not fit spans={spans}: give (spans + 1,) breaks "
+            "(or (B, spans + 1), one row a formation, with backend='optax')"
+        )
+    if points_per_span is None:  # CasADi on adaptive breaks: 2 a span left fewer points to add, in half the time
+        points_per_span = (1 if placement == "uniform" else 2) if backend == "casadi" else 10
     if not isinstance(points_per_span, int | np.integer) or points_per_span < 1:
         raise ValueError(f"points_per_span={points_per_span!r} must be a positive integer")
     if not isinstance(table_points, int | np.integer) or table_points < 3:
@@ -249,6 +290,7 @@ def time_optimal(
     else:
         options = _optax_backend.resolve_options(options, limits, points_per_span)
     problem = TimeOptimalProblem(formation, track, limits, spans, int(points_per_span), int(table_points), beta_f0)
+    problem = dataclasses.replace(problem, knot_placement=placement, breaks=given)
     table = problem.table()
     jax.block_until_ready(table)  # dispatch is asynchronous: keep the table's cost out of solve_time_s
     report(1, len(STAGES))
@@ -259,16 +301,17 @@ def time_optimal(
 def _solve_casadi(problem, table, options, report):
     t0 = time.perf_counter()
     length, limits = float(problem.track.length), problem.limits
-    basis = _spline.basis(problem.spans, problem.points_per_span)
+    breaks = spline_breaks(table, limits, problem.spans, _placement_of(problem))
+    basis = _spline.basis(breaks, problem.points_per_span)
     c0, d0 = initial_guess(table, basis, length, limits)
     c, duration, lam, iters, status, message, basis = _casadi_backend.solve(
         table, basis, length, limits, c0, d0, options
     )
     elapsed = time.perf_counter() - t0
     report(2, len(STAGES))
-    recheck = recheck_basis(problem.spans)
+    recheck = recheck_basis(breaks)
     union = np.union1d(basis.tau, recheck.tau)  # the refined points are re-check points: usually no new ones
-    check = recheck if union.size == recheck.tau.size else _spline.basis_at(problem.spans, union)
+    check = recheck if union.size == recheck.tau.size else _spline.basis_at(breaks, union)
     c, duration, slowed = time_scale(np.maximum(np.asarray(c, float), 0.0), float(duration), table, check, limits)
     viol = float(np.max(point_violations(c, duration, table, check, limits)))  # its own points and the re-check's
     if status is Status.CONVERGED and slowed > 1.01:
@@ -277,9 +320,9 @@ def _solve_casadi(problem, table, options, report):
             f"IPOPT's profile exceeded a limit between its check points and was slowed by {100 * (slowed - 1):.1f}% "
             "to hold every limit: raise options['refine'] (refinement rounds) or spans for a faster profile"
         )
-    problem = dataclasses.replace(problem, check_tau=basis.tau)  # the refined points the multipliers belong to
-    prof, t, s, v = _unbatch(*_profile_and_samples(problem.spans, c[None], np.array([duration])))
-    viol = max(viol, profile_violation(prof, table, problem.limits, problem.spans))
+    problem = dataclasses.replace(problem, check_tau=basis.tau, breaks=breaks)  # what the multipliers belong to
+    prof, t, s, v = _unbatch(*_profile_and_samples(breaks[None], c[None], np.array([duration])))
+    viol = max(viol, profile_violation(prof, table, problem.limits))
     status, message = _in_dtype(status, message, viol, prof)
     report(3, len(STAGES))
     return OptimizeResult(duration, status, message, t, s, v, prof, c, lam, viol, "casadi", iters, elapsed, problem)
@@ -290,19 +333,15 @@ def _solve_optax(problem, table, opts, report):
     spans, limits = problem.spans, problem.limits
     tables = table if batched else jax.tree.map(lambda x: x[None], table)
     t0 = time.perf_counter()
-    c, duration, status, message, iters = _optax_backend.solve(
-        tables, spans, float(problem.track.length), limits, opts, problem.points_per_span
-    )
+    c, duration, status, message, iters, breaks, viol = _optax_backend.solve(
+        tables, spans, float(problem.track.length), limits, opts, problem.points_per_span, _placement_of(problem)
+    )  # time-scaled exactly on its dense grid and the re-check's, inside the compiled solve
     report(2, len(STAGES))
-    problem = dataclasses.replace(problem, t_end=float(opts["t_end"]))
-    recheck = recheck_basis(spans)  # optax time-scaled on its own 10 points a span: hold on the re-check's too
-    c, duration = np.array(c, float), np.array(duration, float)
-    for b in range(c.shape[0]):
-        table_b = jax.tree.map(lambda x, b=b: x[b], tables)
-        c[b], duration[b], _ = time_scale(c[b], float(duration[b]), table_b, recheck, limits)
-    prof, t, s, v = _profile_and_samples(spans, c, duration)
-    viol = np.asarray(dense_violation(jnp.asarray(c), jnp.asarray(duration), tables, spans, limits))
-    viol = np.maximum(viol, profile_violation(prof, tables, limits, spans))
+    c, duration, breaks = np.array(c, float), np.array(duration, float), np.array(breaks, float)
+    breaks[:, 0], breaks[:, -1] = 0.0, 1.0
+    problem = dataclasses.replace(problem, t_end=float(opts["t_end"]), breaks=breaks if batched else breaks[0])
+    prof, t, s, v = _profile_and_samples(breaks, c, duration)
+    viol = np.maximum(np.asarray(viol, float), profile_violation(prof, tables, limits))
     checked = [_in_dtype(st, msg, x, prof) for st, msg, x in zip(status, message, viol, strict=True)]
     status, message = tuple(c_[0] for c_ in checked), tuple(c_[1] for c_ in checked)
     elapsed = time.perf_counter() - t0
@@ -319,10 +358,11 @@ def _profile_samples(prof, t):
     return jax.vmap(lambda p, ti: p.at(ti)[:2])(prof, t)
 
 
-def _profile_and_samples(spans, c, duration):
-    """The batched profile of coefficients c (B, M) and durations (B,), and its (t, s, ṡ) at 4·spans + 1
-    uniform times each (B, N)."""
-    prof = _spline.to_profile(spans, c, duration)
+def _profile_and_samples(breaks, c, duration):
+    """The batched profile of breaks (B, spans + 1), coefficients c (B, M) and durations (B,), and its (t, s, ṡ)
+    at 4·spans + 1 uniform times each (B, N)."""
+    prof = _spline.to_profile(breaks, c, duration)
+    spans = np.shape(breaks)[-1] - 1
     t = np.linspace(0.0, 1.0, 4 * spans + 1)[None, :] * np.asarray(duration)[:, None]
     s, v = _profile_samples(prof, jnp.asarray(t))
     return prof, t, np.asarray(s), np.asarray(v)
@@ -354,35 +394,34 @@ def _single(result: OptimizeResult, what: str):
 def duration_gradient(result: OptimizeResult) -> Formation:
     """d(minimum time)/d(geometry) of a single-formation result, as a :class:`Formation` of partials (s/m).
 
-    By the envelope theorem dT*/dθ = Σ_i λ_i ∂h_i/∂θ at the optimum (CasADi's multipliers on its check points;
-    for optax, the unconstrained min of T·k_τ: T*·∂ log k_τ/∂θ on its dense grid), with θ entering through the
-    path table: the derivative with respect to the table's gains, pulled back through the rollout that builds
-    them by JAX AD (compiled once per track and limit kind, then shared by both backends and design loops).
+    By the envelope theorem dT*/dθ = Σ_i λ_i ∂h_i/∂θ at the optimum, with CasADi's multipliers λ on its check
+    points and θ entering through the path table: the derivative with respect to the table's gains, pulled back
+    through the rollout that builds them by JAX AD (compiled once per track and limit kind, then shared by both
+    backends and design loops). The derivative is taken on the result's breaks (held fixed). An optax result is
+    first polished by IPOPT on its own breaks (one CasADi solve): the optax objective's softmax weights are
+    multipliers only at an exact optimum of a vanishing temperature, and differentiated at Adam's approximate
+    one they gave gradients off by 10-170% against finite differences.
     """
     _single(result, "duration_gradient")
+    if result.backend == "optax":
+        p = result.problem
+        result = time_optimal(
+            p.formation,
+            p.track,
+            p.limits,
+            "casadi",
+            spans=p.spans,
+            table_points=p.table_points,
+            beta_f0=p.beta_f0,
+            knot_placement=p.breaks,
+        )
     p = result.problem
     c, duration = jnp.asarray(result.coeffs), float(result.duration)
     jerk = p.limits.max_jerk is not None
-    if result.backend == "optax":
-        local = _optax_backend.dense_basis(p.spans, p.points_per_span)  # the grid the objective was checked on
-        args = (c / jnp.mean(c), duration, p.limits.traced(), float(p.track.length), p.t_end)
-        ct = _optax_cotangent(p.table(), *args, local=local)
-    else:
-        basis = _spline.basis_at(p.spans, p.check_tau)
-        ct = jax.grad(lambda table: weighted_rows(result.multipliers, c, duration, table, basis, p.limits))(p.table())
+    basis = _spline.basis_at(p.breaks, p.check_tau)
+    ct = jax.grad(lambda table: weighted_rows(result.multipliers, c, duration, table, basis, p.limits))(p.table())
     # the stations s do not depend on the geometry: only the gains' cotangents are pulled back
     return _table_pullback(_TableSpec.of(p), 3 if jerk else 2)(p.formation, (ct.g, ct.dg, ct.ddg)[: 3 if jerk else 2])
-
-
-@quick_jit(static_argnames=("local",))
-def _optax_cotangent(table, c, duration, limits, length, t_end, *, local):
-    """∂(T*·log(T·k_τ))/∂table at the optax optimum (the envelope theorem's derivative, before the pullback)."""
-
-    def objective(table):
-        gains = Gains.of(table, limits.max_jerk is not None)
-        return duration * _optax_backend.log_scaled_duration(c, gains, local, limits, length, t_end)
-
-    return jax.grad(objective)(table)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -431,7 +470,7 @@ def stretch(result: OptimizeResult, duration: float) -> Profile:
             "use fixed_time() to track the path as closely as the limits allow instead"
         )
     c = np.asarray(result.coeffs) * t_min / duration
-    return _spline.to_profile(result.problem.spans, c, duration)
+    return _spline.to_profile(result.problem.breaks, c, duration)
 
 
 def fixed_time(

@@ -219,6 +219,30 @@ def _rows():
             "points_per_span",
         ),
         ("optimize table_points", lambda: opt.time_optimal(F, TRACK, L, table_points=2), ValueError, "table_points"),
+        (
+            "optimize knot placement",
+            lambda: opt.time_optimal(F, TRACK, L, knot_placement="even"),
+            ValueError,
+            "adaptive",
+        ),
+        (
+            "optimize breaks not increasing",
+            lambda: opt.time_optimal(F, TRACK, L, knot_placement=[0, 0.3, 0.2, 0.5, 0.6, 0.8, 0.9, 1]),
+            ValueError,
+            "strictly increasing",
+        ),
+        (
+            "optimize breaks vs spans",
+            lambda: opt.time_optimal(F, TRACK, L, spans=60, knot_placement=np.linspace(0, 1, 41)),
+            ValueError,
+            "spans=60",
+        ),
+        (
+            "optimize batch of breaks on casadi",
+            lambda: opt.time_optimal(F, TRACK, L, knot_placement=np.tile(np.linspace(0, 1, 41), (2, 1))),
+            ValueError,
+            "optax",
+        ),
         ("optimize progress", lambda: opt.time_optimal(F, TRACK, L, progress="bar"), ValueError, "progress"),
         (
             "optimize options type",

@@ -181,6 +181,7 @@ def test_optimize_exit_code_follows_the_limits(tmp_path, config, monkeypatch):
     assert code == 0, err
     summary = _strict_json((tmp_path / "o" / "optimize.json").read_text())
     assert summary["limits_hold"] is True and summary["limits"]["max_rate"] == 10.0
+    assert summary["knot_placement"] == "adaptive"  # the default
     assert summary["peak_wheel_rate_rad_s"] <= 10.0 * 1.01
     assert summary["peak_wheel_accel_rad_s2"] <= 20.0 * 1.01
     with jax.enable_x64(False):  # Python's default dtype: the same scenario, the same answer within 0.1%

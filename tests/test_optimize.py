@@ -5,6 +5,7 @@ Every solve uses N spans (and every rollout NS steps) unless the check needs mor
 compiles once; solved results are shared through module fixtures. (Bad input: tests/test_bad_input.py.)"""
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -146,20 +147,33 @@ def test_limits_hold_on_dense_recheck_rest_to_rest_c2(solved, rollouts, track, b
     s, v, a = res.profile.at(jnp.array([0.0, float(res.duration)]))
     np.testing.assert_allclose(v, 0, atol=1e-9)
     np.testing.assert_allclose(a, 0, atol=1e-7)
-    d1 = jax.jit(jax.vmap(jax.grad(lambda t: res.profile.at(t)[1])))
-    d2 = jax.jit(jax.vmap(jax.grad(jax.grad(lambda t: res.profile.at(t)[1]))))
-    knots = res.profile.knots[1:-1]
-    for fn in (jax.jit(jax.vmap(lambda t: res.profile.at(t)[1])), d1, d2):  # speed, accel, jerk continuous
-        np.testing.assert_allclose(fn(knots - 1e-9), fn(knots + 1e-9), atol=1e-5)
+    for order in (1, 2, 3):  # speed, acceleration and jerk continuous at every knot: each piece's own end values
+        left, right = _piece_ends(res.profile, order)
+        np.testing.assert_allclose(left, right, rtol=1e-9, atol=1e-9 * np.max(np.abs(left)))
     assert res.max_violation <= 1e-9
 
 
+def _piece_ends(profile, order):
+    """The ``order``-th time derivative of s at the end of each piece but the last and at the start of the next,
+    from the pieces' own polynomials (exact: no evaluation on either side of a knot)."""
+    coeffs, width = np.asarray(profile.coeffs), np.diff(np.asarray(profile.knots))
+    powers = np.arange(coeffs.shape[1])
+    falling = np.array([np.prod(np.arange(p - order + 1, p + 1)) if p >= order else 0.0 for p in powers])
+    end = coeffs @ falling / width**order  # at u = 1
+    start = coeffs[:, order] * math.factorial(order) / width**order  # at u = 0
+    return end[:-1], start[1:]
+
+
 def test_backends_agree_and_never_beat_toppra(solved, formation, track):
+    """On adaptive breaks both C2 optima lie within 0.2% above toppra's (non-C2) bound (measured +0.05% and
+    +0.08% at N spans) and within 0.1% of each other; on uniform breaks the same spans leave CasADi 1.7% above."""
     tc, to = float(solved["casadi"].duration), float(solved["optax"].duration)
-    assert abs(tc - to) / tc < 0.01
+    assert abs(tc - to) / tc < 1e-3
     bound = toppra_lower_bound(path_table(formation, track), LIMITS, grid=800)
-    assert tc >= bound * (1 - 1e-3) and to >= bound * (1 - 1e-3)
-    assert tc <= bound * 1.02
+    assert tc >= bound * (1 - 1e-4) and to >= bound * (1 - 1e-4)
+    assert tc <= bound * 1.002 and to <= bound * 1.002
+    uniform = opt.time_optimal(formation, track, LIMITS, backend="casadi", spans=N, knot_placement="uniform")
+    assert float(uniform.duration) > bound * 1.01 and np.all(np.diff(uniform.problem.breaks) == pytest.approx(1 / N))
 
 
 def test_backends_agree_where_acceleration_is_forced():
@@ -275,8 +289,8 @@ def test_the_dtype_re_check_reads_the_profile_as_stored(solved):
     res = solved["casadi"]
     faster = res.profile.retimed(0.99 * float(res.duration))
     p = res.problem
-    assert profile_violation(res.profile, p.table(), p.limits, p.spans) <= 1e-6
-    excess = profile_violation(faster, p.table(), p.limits, p.spans)
+    assert profile_violation(res.profile, p.table(), p.limits) <= 1e-6
+    excess = profile_violation(faster, p.table(), p.limits)
     assert excess == pytest.approx(1 / 0.99**2 - 1, rel=0.05)  # the acceleration limit binds: (1/0.99)² − 1
     status, message = opt._in_dtype(opt.Status.CONVERGED, "IPOPT converged", excess, faster)
     assert status is opt.Status.LIMITS_VIOLATED and "exceeds a limit by 2.0" in message
@@ -288,6 +302,12 @@ def test_batched_optax_equals_per_formation(batch, track):
     for i, h in enumerate(HS):
         one = opt.time_optimal(jb.Formation(hitch_offset=h), track, LIMITS, backend="optax", spans=N)
         np.testing.assert_allclose(batch.duration[i], one.duration, rtol=5e-4)  # same optimum, solver tolerance
+        np.testing.assert_allclose(batch.problem.breaks[i], one.problem.breaks, atol=1e-12)  # placed per formation
+    assert np.ptp(batch.problem.breaks, axis=0).max() > 1e-3  # ... and differently for each
+    formations = jb.stack([jb.Formation(hitch_offset=h) for h in HS])
+    given = opt.time_optimal(formations, track, LIMITS, backend="optax", knot_placement=batch.problem.breaks)
+    assert given.problem.knot_placement == "given" and given.problem.spans == N
+    np.testing.assert_array_equal(given.duration, batch.duration)  # the same breaks: the same solve
 
 
 @pytest.mark.slow
@@ -302,22 +322,23 @@ def test_batch_spread_over_several_devices_matches_one_device(multi_device_child
 
 
 def test_duration_gradient_matches_finite_differences_of_casadi(formation, track, solved):
+    """The envelope gradient is d(T*)/d(geometry) on the result's breaks: finite differences hold them fixed
+    (adaptive breaks, placed anew for each formation, would add their own small change)."""
     h = 2e-3
+    breaks = solved["casadi"].problem.breaks
 
     def duration(l3):
         f = jb.Formation(beam_length=1.2, half_track=0.1, hitch_offset=l3, wheel_radius=0.05)
-        return float(opt.time_optimal(f, track, LIMITS, backend="casadi", spans=N).duration)
+        return float(opt.time_optimal(f, track, LIMITS, backend="casadi", knot_placement=breaks).duration)
 
     fd = (duration(0.15 + h) - duration(0.15 - h)) / (2 * h)
     grad = opt.duration_gradient(solved["casadi"])
     np.testing.assert_allclose(float(grad.hitch_offset), fd, rtol=0.02, atol=1e-3)
     # every partial finite, though the track's straights (κ = 0) are singular places of the path table's gradient
     assert all(bool(jnp.all(jnp.isfinite(g))) for g in jax.tree.leaves(grad))
-    fine = opt.time_optimal(formation, track, LIMITS, backend="optax", spans=2 * N)  # optax's is rougher on N
-    # optax's envelope gradient is taken at an approximate optimum of a smoothed objective: round-off-level changes
-    # of the model move it between -3.40 and -3.78 (240 and 260 spans gave -3.40/-3.49 and -3.78/-3.51 before and
-    # after the kinematics' JVPs were restructured) against finite differences of -3.26 (CasADi) and -3.18 (optax)
-    np.testing.assert_allclose(float(opt.duration_gradient(fine).hitch_offset), fd, rtol=0.2, atol=5e-3)
+    # an optax result's gradient: polished by IPOPT on its own breaks (2N spans: other breaks than the FD's)
+    fine = opt.time_optimal(formation, track, LIMITS, backend="optax", spans=2 * N)
+    np.testing.assert_allclose(float(opt.duration_gradient(fine).hitch_offset), fd, rtol=0.02, atol=1e-3)
 
 
 def test_result_profile_is_accepted_by_simulate_and_samples(solved, rollouts, track):
@@ -359,7 +380,9 @@ def test_non_convergence_is_reported(formation, track):
     res = opt.time_optimal(formation, track, LIMITS, backend="casadi", spans=N, options={"max_iter": 2})
     assert res.status is opt.Status.MAX_ITERATIONS and not res.success
     assert "did not converge" in res.message and "options['max_iter']" in res.message  # says what to raise
-    coarse = opt.time_optimal(formation, track, LIMITS, backend="casadi", spans=N, options={"refine": 0})
+    coarse = opt.time_optimal(
+        formation, track, LIMITS, backend="casadi", spans=N, options={"refine": 0}, points_per_span=1
+    )
     assert coarse.status is opt.Status.LIMITS_VIOLATED and "slowed by" in coarse.message  # 1 point a span
     assert "options['refine']" in coarse.message
     assert coarse.max_violation <= 1e-9  # the returned profile itself holds every limit

@@ -69,7 +69,7 @@ def test_time_scale_makes_the_rows_hold_with_one_active(case):
     assert k > 1 and d2 == pytest.approx(duration / 3 * k)
     rows = np.asarray(constraint_rows(jnp.asarray(c2), d2, table, basis, LIMITS))
     assert rows.max() <= 1e-12 and rows.max() > -1e-9  # feasible, one limit active
-    assert time_scale(c2, d2, table, basis, LIMITS)[2] == 1.0  # already feasible: unchanged
+    assert time_scale(c2, d2, table, basis, LIMITS)[2] == pytest.approx(1.0, abs=1e-14)  # feasible: unchanged
 
 
 def test_span_local_slowdowns_equal_the_dense_rows(case):
