@@ -169,15 +169,20 @@ def main(argv=None):
     batch_tables = path_table(fs, track)
     tables = [jax.tree.map(lambda x, i=i: x[i], batch_tables) for i in range(args.batch)]
     t0 = time.perf_counter()
-    opt.time_optimal(jb.stack([jb.Formation()] * args.batch), track, limits, backend="optax", spans=args.spans)
+    same = jb.stack([jb.Formation()] * args.batch)
+    opt.time_optimal(same, track, limits, backend="optax", spans=args.spans)
     first = time.perf_counter() - t0
+    opt.time_optimal(same, track, limits, backend="optax", spans=args.spans, knot_placement="uniform")
     runs = []  # alternate the two, so that the machine's drifting load falls on both alike
     for _ in range(args.repeats):
         t0 = time.perf_counter()
         top = [toppra_solve(t, limits) for t in tables]
         toppra_s = time.perf_counter() - t0
+        even = opt.time_optimal(fs, track, limits, backend="optax", spans=args.spans, knot_placement="uniform")
         res = opt.time_optimal(fs, track, limits, backend="optax", spans=args.spans)
-        runs.append({"toppra_sequential_s": toppra_s, "optax_solve_s": res.solve_time_s})
+        runs.append(
+            {"toppra_sequential_s": toppra_s, "optax_solve_s": res.solve_time_s, "optax_uniform_s": even.solve_time_s}
+        )
     med = {k: float(np.median([r[k] for r in runs])) for k in runs[0]}
     out["batched"] = {
         "batch": args.batch,
@@ -186,6 +191,8 @@ def main(argv=None):
         "optax_first_call_s": first,
         **med,
         "optax_over_toppra_time": med["optax_solve_s"] / med["toppra_sequential_s"],
+        "optax_uniform_over_toppra_time": med["optax_uniform_s"] / med["toppra_sequential_s"],
+        "optax_uniform_steps_mean": float(np.mean(even.iterations)),
         "runs": runs,
         "max_optax_over_toppra": float(np.max(np.asarray(res.duration) / np.array([t[0] for t in top]) - 1)),
     }

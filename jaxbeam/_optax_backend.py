@@ -186,8 +186,9 @@ def _check_options(opts):
         raise ValueError(f"options['lr']={opts['lr']!r} must be > 0")
 
 
-def resolve_options(options, limits, points_per_span) -> dict:
-    """Every optax option, the given ``options`` over the defaults (per jerk / no jerk limit), checked.
+def resolve_options(options, limits, points_per_span, adaptive: bool = True) -> dict:
+    """Every optax option, the given ``options`` over the defaults (per jerk / no jerk limit, and per uneven
+    (``adaptive``) / even breaks), checked.
 
     ``max_steps`` (Adam steps at most), ``anneal`` (steps over which the temperature falls from ``t_start`` to
     ``t_end`` and the learning rate ``lr`` follows its cosine), ``chunk`` (steps between checks of the exact
@@ -200,13 +201,17 @@ def resolve_options(options, limits, points_per_span) -> dict:
     # corners): a short, gentle polish. The gradient sees each span's 4 of 10 points nearest their limits,
     # re-chosen every 5 steps, which costs 0.4x a step on all 10 and, measured on 2 tracks x 3 cases x 120/200
     # spans, stays within 0.16% of CasADi (all 10 points: 0.16%; 3 points: 0.22%; checks every 10 steps: 0.31%).
+    # On adaptive breaks (start 0.3-2% above the optimum, which is itself within 0.05% of toppra) half the step:
+    # lr 0.001 stays within 0.15% of CasADi on the default course's 6 limit cases at 200 spans (0.002: 0.3%),
+    # in ~140 steps instead of ~70; uniform breaks keep 0.002.
     # A jerk limit (absent from the phase plane) needs a long anneal from a smoother objective on every point.
     # CPU: 4 formations vmapped at a time amortise the per-kernel overhead of these small arrays (measured
     # 6-25% faster than 1 across noisy runs); accelerators want wide vmaps
     batch_size = 4 if jax.default_backend() == "cpu" else 256
     defaults = dict(
-        max_steps=4000, anneal=30, chunk=5, lr=0.001, t_start=0.008, t_end=T_END, tol=1e-4, batch_size=batch_size
+        max_steps=4000, anneal=30, chunk=5, lr=0.001 if adaptive else 0.002, t_start=0.008, t_end=T_END, tol=1e-4
     )
+    defaults.update(batch_size=batch_size)
     defaults.update(active_points=4, patience=4)
     if limits.max_jerk is not None:
         pps = dense_points(points_per_span)

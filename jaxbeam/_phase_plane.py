@@ -107,7 +107,7 @@ def adaptive_breaks(table, limits, spans: int):
     jumps = jnp.concatenate([zero, jnp.cumsum(jnp.abs(accel[1:] - accel[:-1]))])  # total variation up to τ_k
     bins = _BINS_PER_SPAN * spans
     edges = jnp.linspace(0.0, 1.0, bins + 1, dtype=b.dtype)
-    below = jumps[jnp.searchsorted(t / t[-1], edges, side="left", method="compare_all")]
+    below = jumps[jnp.searchsorted(t / t[-1], edges, side="left")]  # binary search: compare_all was 8x slower
     below = below.at[-1].set(jumps[-1])  # the stop at τ = 1 belongs to the last bin
     mass = below[1:] - below[:-1]  # per bin. Elementwise ops, gathers and shifted sums only (no scatter or
     # convolution, whose batched forms sum in another order): a formation's breaks do not depend on its batch

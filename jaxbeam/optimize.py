@@ -288,7 +288,8 @@ def time_optimal(
     if backend == "casadi":
         _casadi_backend.check_options(options)  # before the start's compile, not after
     else:
-        options = _optax_backend.resolve_options(options, limits, points_per_span)
+        even = placement == "uniform" or (given is not None and np.allclose(np.diff(given), 1 / spans))
+        options = _optax_backend.resolve_options(options, limits, points_per_span, adaptive=not even)
     problem = TimeOptimalProblem(formation, track, limits, spans, int(points_per_span), int(table_points), beta_f0)
     problem = dataclasses.replace(problem, knot_placement=placement, breaks=given)
     table = problem.table()
