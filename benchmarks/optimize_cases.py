@@ -1,5 +1,6 @@
 """Backends against each other and against toppra on more geometries, tracks and limits than the default course:
-two tracks x {2 robots, high limits, a jerk limit, 3 robots}, 120 spline spans. Prints JSON.
+two tracks x {2 robots, high limits, a jerk limit, 3 robots}, 120 spline spans on the default (adaptive) breaks.
+Prints JSON; toppra at 500 and at 4000 grid points (its time falls as its grid refines).
 
 Run: ``python benchmarks/optimize_cases.py``.
 """
@@ -50,9 +51,12 @@ def main():
                 }
             row["optax_over_casadi"] = row["optax"]["duration_s"] / row["casadi"]["duration_s"] - 1
             if limits.max_jerk is None:
-                bound = toppra_lower_bound(path_table(f, track), limits)
-                row["toppra_s"] = bound
+                table = path_table(f, track)
+                bound, fine = toppra_lower_bound(table, limits), toppra_lower_bound(table, limits, grid=4000)
+                row["toppra_s"], row["toppra_fine_s"] = bound, fine  # 500 and 4000 grid points (converged)
                 row["casadi_over_toppra"] = row["casadi"]["duration_s"] / bound - 1
+                row["casadi_over_toppra_fine"] = row["casadi"]["duration_s"] / fine - 1
+                row["optax_over_toppra_fine"] = row["optax"]["duration_s"] / fine - 1
             rows.append(row)
     emit({"benchmark": "optimize_cases", **device_info(), "cases": rows})
 

@@ -50,7 +50,7 @@ T_END = 2e-4  # final log-sum-exp temperature
 
 def dense_points(points_per_span) -> int:
     """Points a span of the grid on which the solve checks the exact objective and time-scales at the end:
-    ``points_per_span``, at least 10 (:func:`jaxbeam.optimize.duration_gradient` differentiates on it too)."""
+    ``points_per_span``, at least 10."""
     return max(10, int(points_per_span))
 
 
@@ -70,9 +70,25 @@ def _cosine(x):
 
 
 def _solve_one(
-    table, breaks, length, lr, t_start, t_end, tol, max_steps, *, active, patience, pps, limits, anneal, chunk
+    table,
+    breaks,
+    polynomials,
+    length,
+    lr,
+    t_start,
+    t_end,
+    tol,
+    max_steps,
+    *,
+    active,
+    patience,
+    pps,
+    limits,
+    anneal,
+    chunk,
 ):
-    """On the spline's ``breaks`` (spans + 1,), Adam in
+    """On the spline's ``breaks`` (spans + 1,) (and their ``polynomials``, :func:`jaxbeam._spline.span_polynomials`),
+    Adam in
     chunks of ``chunk`` steps, each followed by a check of the exact objective log(T·k) on the dense grid (``pps``
     points a span), until over the last ``patience`` checks the best value improved by less than ``tol`` per 100
     steps (or ``max_steps``). The temperature anneals geometrically from ``t_start`` to ``t_end`` over ``anneal``
@@ -85,7 +101,7 @@ def _solve_one(
         scaling, the steps taken, converged, the breaks (spans + 1,), the largest limit excess on the re-check grid.
     """
     gains = Gains.of(table, limits.max_jerk is not None)
-    dense = _spline.local_basis(breaks, pps)
+    dense = _spline.local_basis(breaks, pps, polynomials)
     c0 = best_start(table, gains, limits, breaks, dense, length)
     # Adam moves every coefficient alike, but on a short span a coefficient's step moves the acceleration
     # ~1/width more: steps in proportion to each function's support (all 1 on uniform breaks)
@@ -131,7 +147,7 @@ def _solve_one(
     _, _, n, c, _, _, done = jax.lax.while_loop(going, run_chunk, start)
     duration, logs = log_slowdowns(c, gains, dense, limits, length)  # exact scaling on the dense grid
     log_k = jnp.max(logs)
-    recheck = _spline.local_basis(breaks, recheck_per_span(dense.spans))  # and on the final re-check's
+    recheck = _spline.local_basis(breaks, recheck_per_span(dense.spans), polynomials)  # and the final re-check's
     if recheck.pps != dense.pps:
         log_k = jnp.maximum(log_k, jnp.max(log_slowdowns(c, gains, recheck, limits, length)[1]))
     k = jnp.exp(log_k)
@@ -151,22 +167,22 @@ _STATIC = (
 
 
 @partial(jax.jit, static_argnames=_STATIC)  # throughput-bound: XLA's default emitters
-def _solve_batch(tables, breaks, scalars, limits, *, active, patience, pps, anneal, chunk, batch_size, mesh):
+def _solve_batch(tables, splines, scalars, limits, *, active, patience, pps, anneal, chunk, batch_size, mesh):
     """The batch in one compiled loop, ``batch_size`` formations vmapped at a time (``lax.map``), so each group
     stops at its own convergence rather than at the slowest formation's. With a ``mesh`` (several devices) each
     device maps over its own slice of the batch (``shard_map``)."""
 
-    def mapped(tables, breaks, scalars, limits):
+    def mapped(tables, splines, scalars, limits):
         fixed = dict(active=active, patience=patience, pps=pps)
         fixed.update(anneal=anneal, chunk=chunk)
         run = partial(_solve_one, limits=limits, **fixed)
-        return jax.lax.map(lambda x: run(*x, *scalars), (tables, breaks), batch_size=batch_size)
+        return jax.lax.map(lambda x: run(x[0], *x[1], *scalars), (tables, splines), batch_size=batch_size)
 
     if mesh is None:
-        return mapped(tables, breaks, scalars, limits)
+        return mapped(tables, splines, scalars, limits)
     batch, whole = jax.sharding.PartitionSpec("batch"), jax.sharding.PartitionSpec()
     sharded = shard_map(mapped, mesh=mesh, in_specs=(batch, batch, whole, whole), out_specs=batch)
-    return sharded(tables, breaks, scalars, limits)
+    return sharded(tables, splines, scalars, limits)
 
 
 def _check_options(opts):
@@ -225,8 +241,16 @@ def resolve_options(options, limits, points_per_span, adaptive: bool = True) -> 
 
 
 @quick_jit(static_argnames=("spans", "adaptive"))
-def _placed(tables, limits, *, spans, adaptive):
-    return jax.vmap(lambda table: breaks_for(table, limits, spans, adaptive))(tables)
+def _placed(tables, limits, given, *, spans, adaptive):
+    """Per formation the breaks (placed, or the ``given`` ones) and their span polynomials, (B, spans + 1) and
+    (B, spans, 4, 4): computed on the whole batch before it is spread over devices, so that a formation's spline
+    never depends on how many devices share the batch (fused batched code rounds differently)."""
+
+    def one(table, given):
+        breaks = breaks_for(table, limits, spans, adaptive, given)
+        return breaks, _spline.span_polynomials(breaks)
+
+    return jax.vmap(one)(tables, given)
 
 
 def solve(tables, spans, length, limits, opts, points_per_span, placement):
@@ -236,15 +260,14 @@ def solve(tables, spans, length, limits, opts, points_per_span, placement):
     :class:`~jaxbeam._status.Status`; ``opts`` from :func:`resolve_options`."""
     max_steps, tol = int(opts["max_steps"]), float(opts["tol"])
     batch = np.shape(tables.s)[0]
-    if isinstance(placement, str):  # placed on the whole batch before it is spread over devices: a formation's
-        # breaks then never depend on how many devices share the batch (fused batched code rounds differently)
-        breaks = _placed(tables, TracedLimits.of(limits), spans=int(spans), adaptive=placement == "adaptive")
-    else:
-        breaks = jnp.asarray(np.broadcast_to(np.asarray(placement, float), (batch, spans + 1)))
-    (tables, breaks), mesh, count = spread((tables, breaks))
+    given = _spline.uniform_breaks(spans) if isinstance(placement, str) else np.asarray(placement, float)
+    given = jnp.asarray(np.broadcast_to(given, (batch, spans + 1)))
+    adaptive = isinstance(placement, str) and placement == "adaptive"
+    splines = _placed(tables, TracedLimits.of(limits), given, spans=int(spans), adaptive=adaptive)
+    (tables, splines), mesh, count = spread((tables, splines))
     out = _solve_batch(
         tables,
-        breaks,
+        splines,
         (
             *(jnp.asarray(float(x)) for x in (length, *(opts[k] for k in ("lr", "t_start", "t_end", "tol")))),
             jnp.asarray(max_steps, jnp.int32),

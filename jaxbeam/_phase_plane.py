@@ -92,7 +92,8 @@ def adaptive_breaks(table, limits, spans: int):
     (1 − ADAPT_SHARE) uniform, plus ADAPT_SHARE in proportion to the jumps of the :func:`phase_plane` profile's
     s̈ (the total variation of s̈ near each τ, the rests at both ends included), each spread by a Gaussian of
     ADAPT_WIDTH uniform spans. On the corner course this takes the C2 minimum time from +1.0% above toppra's
-    (non-C2) bound to under +0.1% at 200 spans. Uniform breaks wherever the plan is not finite.
+    (non-C2) bound to +0.02-0.04% (CasADi; optax +0.05-0.15%) at 200 spans. Uniform breaks wherever the plan is
+    not finite.
 
     Args:
         table: the path table. limits: ``TracedLimits`` (rate and acceleration; a jerk limit is not in the plan).
@@ -162,8 +163,8 @@ def best_start(table, gains: Gains, limits: TracedLimits, breaks, dense: _spline
 
 def breaks_for(table, limits, spans: int, adaptive: bool, given=None):
     """The spline's breaks (spans + 1,): :func:`adaptive_breaks` when ``adaptive``, else ``given`` (a user's
-    breaks, or uniform ones when ``None``); JAX, traceable (the optax solve places them per formation inside its
-    compiled loop).
+    breaks, or uniform ones when ``None``); JAX, traceable (the optax backend places a batch's in one vmapped
+    program before spreading the batch over devices).
 
     Under a jerk limit adaptive breaks are uniform: s̈ may then change only at max_jerk, so the optimum has no
     jumps to resolve, and spans shrunk around the phase plane's jumps (which ignores the jerk limit) made the

@@ -80,12 +80,13 @@ def span_polynomials(breaks):
     ell = np.arange(spans) + DEGREE  # span j is [t_ℓ, t_ℓ+1], ℓ = j + 3
     width = (t[..., ell + 1] - t[..., ell])[..., None]
     u, to_powers = (xp.asarray(m, t.dtype) for m in (_U, _TO_POWERS))  # in the breaks' dtype (float32 too)
-    x = t[..., ell, None] + width * u  # (…, spans, 4)
-    values = [x * 0 + 1]
+    local = width * u  # (…, spans, 4): x − τ_ℓ; the recursion's x − t and t − x formed from knot differences,
+    # never from x itself (absolute τ near 1 cancels a short span's digits: float32 lost 1-6% of L1, L2 that way)
+    values = [local * 0 + 1]
     for k in range(1, DEGREE + 1):
-        left = [x - t[..., ell + 1 - r, None] for r in range(k + 1)]
-        right = [t[..., ell + r, None] - x for r in range(k + 1)]
-        saved, new = 0 * x, []
+        left = [(t[..., ell, None] - t[..., ell + 1 - r, None]) + local for r in range(k + 1)]
+        right = [(t[..., ell + r, None] - t[..., ell, None]) - local for r in range(k + 1)]
+        saved, new = 0 * local, []
         for r in range(k):
             temp = values[r] / (right[r + 1] + left[k - r])
             new.append(saved + right[r + 1] * temp)
@@ -171,7 +172,9 @@ def basis(breaks, points_per_span: int = 2) -> SplineBasis:
     return _basis(b.tobytes(), int(points_per_span))
 
 
-@functools.lru_cache(maxsize=32)
+# a solve reuses its own few bases; adaptive breaks differ per formation, and a 10-a-span basis at 500 spans
+# holds ~80 MB: a short cache
+@functools.lru_cache(maxsize=6)
 def _basis(breaks_bytes: bytes, points_per_span: int) -> SplineBasis:
     breaks = np.frombuffer(breaks_bytes)
     return basis_at(breaks, span_points(breaks, points_per_span))
@@ -271,13 +274,14 @@ def _evaluate(c, L0, L1, L2, Lint, W):
     return (S, *local)
 
 
-def local_basis(breaks, pps: int) -> LocalBasis:
+def local_basis(breaks, pps: int, polynomials=None) -> LocalBasis:
     """:class:`LocalBasis` with ``pps`` points a span on ``breaks`` (spans + 1,) — a JAX array (traced is fine)
-    or NumPy — or on that many uniform spans for an integer."""
+    or NumPy — or on that many uniform spans for an integer; ``polynomials``: their :func:`span_polynomials`
+    when already computed."""
     if isinstance(breaks, int | np.integer) or not isinstance(breaks, jax.Array):
         breaks = as_breaks(breaks)
     breaks = jnp.asarray(breaks)
-    A = span_polynomials(breaks)
+    A = span_polynomials(breaks) if polynomials is None else polynomials
     width = breaks[1:] - breaks[:-1]
     u = jnp.broadcast_to(jnp.arange(pps, dtype=breaks.dtype) / pps, (width.shape[0], pps))
     L0, L1, L2, Lint, _ = _local(A, width, u)
@@ -327,6 +331,25 @@ def to_profile(breaks, coeffs: np.ndarray, duration) -> Profile:
     coef[..., 1 : DEGREE + 2] = width[..., None] * np.einsum("bji,bjip->bjp", windows, A) / (_P + 1)
     coef *= durations[:, None, None]
     times = b * durations[:, None]
+    coef, times = _on_stored_knots(coef, times)
     if coeffs.ndim == 1:
         return Profile(jnp.asarray(times[0]), jnp.asarray(coef[0]))
     return Profile(jnp.asarray(times), jnp.asarray(coef))
+
+
+def _on_stored_knots(coef, times):
+    """The pieces re-expanded on the knot times as the :class:`~jaxbeam.profile.Profile` will store them (rounded
+    to JAX's default float dtype): a piece's coefficients are in its local u, so a knot width rounded to float32
+    would scale s̈ by the squared width error — 0.14% on the shortest adaptive spans at 200 spans. Each piece's
+    polynomial is sampled at 5 points of its stored interval (it extends exactly past its own ends) and refitted.
+    Identity in float64."""
+    stored = np.asarray(np.asarray(times).astype(jnp.zeros(()).dtype), float)
+    if np.array_equal(stored, times):
+        return coef, times
+    u = np.linspace(0.0, 1.0, DEGREE + 2)
+    width, stored_width = np.diff(times, axis=-1), np.diff(stored, axis=-1)
+    at = (stored[..., :-1, None] + u * stored_width[..., None] - times[..., :-1, None]) / width[..., None]
+    values = sum(coef[..., p, None] * at**p for p in range(DEGREE + 2))  # (B, spans, 5)
+    refit = np.zeros_like(coef)
+    refit[..., : DEGREE + 2] = values @ np.linalg.inv(np.vander(u, DEGREE + 2, increasing=True)).T
+    return refit, stored

@@ -8,8 +8,9 @@ duration T and a rest-to-rest C2 speed v(τ) = Σ c_k B_k(τ) (cubic B-spline in
     |g(s)·v| ≤ max_rate,   |g'(s)·v² + g(s)·s̈| ≤ max_accel,   |g''·v³ + 3g'·v·s̈ + g·s⃛| ≤ max_jerk (optional)
     v ≤ max_speed (optional: the path speed of M)
 
-(the chain rule of :mod:`jaxbeam._time_scaling`) at check points (CasADi: 1 per spline span, refined where a
-re-check (10 a span, at least 2000 points) finds an excess; optax: 10 per span). ``backend="casadi"`` solves
+(the chain rule of :mod:`jaxbeam._time_scaling`) at check points (CasADi: 2 per spline span on uneven breaks, 1
+on even ones, refined where a re-check (10 a span, at least 2000 points) finds an excess; optax: 10 per span), on
+breaks placed where the limits switch (:func:`jaxbeam._phase_plane.adaptive_breaks`). ``backend="casadi"`` solves
 it with IPOPT; ``backend="optax"`` minimises the exactly time-scaled duration with Adam from a phase-plane start
 (:mod:`jaxbeam._phase_plane`), jit-compiled and mapped over a batch of formations. Both finish with an exact
 time-scaling that makes every checked constraint hold, and return an :class:`OptimizeResult` whose ``profile``
@@ -251,7 +252,7 @@ def time_optimal(
         progress: optional ``progress(done, total)``, called as each of the ``total = len(STAGES)`` stages ends.
         knot_placement: where the spline's spans lie in τ = t/T: ``"adaptive"`` (default; per formation, dense
             where the phase-plane profile's acceleration jumps, see :func:`jaxbeam._phase_plane.adaptive_breaks`:
-            the C2 optimum then comes within ~0.1% of toppra's non-C2 bound at 200 spans, against ~1% on uniform
+            the C2 optimum then comes within 0.2% of toppra's non-C2 bound at 200 spans, against ~1% on uniform
             spans), ``"uniform"``, or given breaks (spans + 1,) from 0 to 1 (with optax also (B, spans + 1), one
             row a formation), e.g. an earlier result's ``problem.breaks``: held fixed, durations are then smooth
             in the formation (finite differences, design loops); ``spans`` defaults to their count.
@@ -274,13 +275,22 @@ def time_optimal(
     batched = jnp.ndim(formation.beam_length) == 1
     if batched and backend != "optax":
         raise ValueError("a batch of formations needs backend='optax' (CasADi solves one formation at a time)")
-    if given is not None and (given.shape[-1] != spans + 1 or (given.ndim == 2 and backend != "optax")):
+    count = np.shape(formation.beam_length)[0] if batched else 1
+    if given is not None and given.ndim == 2 and given.shape[0] == 1:
+        given = given[0]  # one row for every formation
+    if given is not None and (given.shape[-1] != spans + 1 or (given.ndim == 2 and given.shape[0] != count)):
         raise ValueError(
-            f"knot_placement: breaks of shape {given.shape} do not fit spans={spans}: give (spans + 1,) breaks "
-            "(or (B, spans + 1), one row a formation, with backend='optax')"
+            f"knot_placement: breaks of shape {given.shape} do not fit spans={spans} and {count} formation(s): give "
+            "(spans + 1,) breaks for every formation, or (B, spans + 1), one row a formation of a batch (optax)"
         )
-    if points_per_span is None:  # CasADi on adaptive breaks: 2 a span left fewer points to add, in half the time
-        points_per_span = (1 if placement == "uniform" else 2) if backend == "casadi" else 10
+    # even breaks: asked for, given, or what adaptive placement gives under a jerk limit (see breaks_for)
+    even = (
+        placement == "uniform"
+        or (given is not None and np.allclose(np.diff(given), 1 / spans))
+        or (placement == "adaptive" and limits.max_jerk is not None)
+    )
+    if points_per_span is None:  # CasADi on uneven breaks: 2 a span left fewer points to add, in half the time
+        points_per_span = (1 if even else 2) if backend == "casadi" else 10
     if not isinstance(points_per_span, int | np.integer) or points_per_span < 1:
         raise ValueError(f"points_per_span={points_per_span!r} must be a positive integer")
     if not isinstance(table_points, int | np.integer) or table_points < 3:
@@ -288,7 +298,6 @@ def time_optimal(
     if backend == "casadi":
         _casadi_backend.check_options(options)  # before the start's compile, not after
     else:
-        even = placement == "uniform" or (given is not None and np.allclose(np.diff(given), 1 / spans))
         options = _optax_backend.resolve_options(options, limits, points_per_span, adaptive=not even)
     problem = TimeOptimalProblem(formation, track, limits, spans, int(points_per_span), int(table_points), beta_f0)
     problem = dataclasses.replace(problem, knot_placement=placement, breaks=given)
@@ -416,6 +425,11 @@ def duration_gradient(result: OptimizeResult) -> Formation:
             beta_f0=p.beta_f0,
             knot_placement=p.breaks,
         )
+        if result.status is not Status.CONVERGED:
+            raise RuntimeError(
+                f"duration_gradient polishes an optax result with IPOPT on its breaks, which ended {result.status}: "
+                f"{result.message}. Solve with backend='casadi' and take the gradient of that result"
+            )
     p = result.problem
     c, duration = jnp.asarray(result.coeffs), float(result.duration)
     jerk = p.limits.max_jerk is not None
@@ -530,7 +544,8 @@ def design(
 ):
     """Picks the value of one scalar geometry ``field`` in ``bounds`` that minimises the minimum time, by
     projected gradient descent on :func:`duration_gradient` with step halving when the time does not drop.
-    Other fields (``attach`` included) are kept as given.
+    Other fields (``attach`` included) are kept as given. Each solve places its own adaptive breaks (the
+    gradient holds them fixed), so the durations compared carry the placement's few hundredths of a percent.
 
     Args:
         field: ``beam_length``, ``half_track``, ``hitch_offset`` or ``wheel_radius``. bounds: (low, high), m.

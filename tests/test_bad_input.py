@@ -238,6 +238,12 @@ def _rows():
             "spans=60",
         ),
         (
+            "optimize breaks batch size",
+            lambda: opt.time_optimal(BATCH, TRACK, L, "optax", knot_placement=np.tile(np.linspace(0, 1, 201), (5, 1))),
+            ValueError,
+            "formation",
+        ),
+        (
             "optimize batch of breaks on casadi",
             lambda: opt.time_optimal(F, TRACK, L, knot_placement=np.tile(np.linspace(0, 1, 41), (2, 1))),
             ValueError,

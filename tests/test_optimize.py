@@ -39,7 +39,8 @@ track = jb.make_track([jb.Straight(0.8), jb.Corner(0.7, np.pi / 2, 0.3), jb.Stra
                        jb.Corner(0.8, -1.0, 0.3), jb.Straight(0.5)])
 fs = jb.stack([jb.Formation(hitch_offset=h) for h in {HS!r}])
 res = opt.time_optimal(fs, track, jb.WheelLimits(8.0, 12.0), backend="optax", spans={N})
-print(json.dumps({{"devices": jax.device_count(), "durations": np.asarray(res.duration).tolist()}}))
+out = {{"devices": jax.device_count(), "durations": np.asarray(res.duration).tolist()}}
+print(json.dumps({{**out, "breaks": np.asarray(res.problem.breaks).tolist()}}))
 """
 MULTI_DEVICE_TEST = "test_batch_spread_over_several_devices_matches_one_device"
 
@@ -50,7 +51,9 @@ def multi_device_child(request):
     if not any(item.name == MULTI_DEVICE_TEST for item in request.session.items):
         yield None
         return
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
+    # the parent's XLA flags (tests/conftest.py's emitter choice) plus the device count: the same code generation
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=2".strip()
+    env = {**os.environ, "XLA_FLAGS": flags, "JAX_PLATFORMS": "cpu"}
     proc = subprocess.Popen(
         [sys.executable, "-c", CHILD],
         env=env,
@@ -211,7 +214,12 @@ res = opt.time_optimal(f, track, jb.WheelLimits(10.0, 20.0, max_jerk=50.0), "cas
 traj = jb.simulate(f, track, res.profile, dt=float(res.duration) / {NS}, n_steps={NS})
 out["corner_track"] = dict(status=str(res.status), limits_hold=bool(res.limits_hold), message=res.message,
                            rate=peak(traj.wheel_rates), accel=peak(traj.wheel_accel), jerk=peak(traj.wheel_jerk))
-print(json.dumps(out))
+for backend in opt.BACKENDS:  # adaptive breaks at the default 200 spans: their shortest spans, stored in float32
+    res = opt.time_optimal(f, track, jb.WheelLimits(14.0, 10.0), backend)
+    out["adaptive", backend] = dict(status=str(res.status), limits_hold=bool(res.limits_hold), message=res.message,
+                                    violation=float(res.max_violation), dtype=str(res.profile.knots.dtype),
+                                    shortest=float(np.min(np.diff(res.problem.breaks))), spans=res.problem.spans)
+print(json.dumps({{" ".join(k) if isinstance(k, tuple) else k: v for k, v in out.items()}}))
 """
 
 
@@ -250,6 +258,15 @@ def every_limit(formation, track):
     for key, outcome in json.loads(stdout.strip().splitlines()[-1]).items():
         out["float32", key] = outcome
     return out
+
+
+@pytest.mark.parametrize("backend", opt.BACKENDS)
+def test_float32_adaptive_breaks_hold_their_limits(every_limit, backend):
+    """Adaptive breaks' shortest spans (~1e-4 of τ at 200 spans) survive float32: the stored profile's pieces are
+    re-expanded on its float32 knot times (a rounded width scaled s̈ by its squared error: 0.18% over a limit)."""
+    got = every_limit["float32", f"adaptive {backend}"]
+    assert got["dtype"] == "float32" and got["status"] == "converged" and got["limits_hold"], got["message"]
+    assert got["violation"] <= 1e-5 and got["shortest"] < 0.2 / got["spans"]
 
 
 def test_float32_default_course_under_a_jerk_limit_holds(every_limit):
@@ -313,12 +330,16 @@ def test_batched_optax_equals_per_formation(batch, track):
 @pytest.mark.slow
 def test_batch_spread_over_several_devices_matches_one_device(multi_device_child, batch):
     """With several devices (here 2 forced CPU devices in a child process, started with the module) each maps
-    over its share of the batch; 3 formations exercise the padding. The durations equal the one-device solve."""
+    over its share of the batch; 3 formations exercise the padding. The breaks are placed on the whole batch
+    before it is spread, so they are the one-device solve's bit for bit; the durations equal its durations to the
+    solver's tolerance (the sharded program rounds differently, and Adam's path amplifies round-off: 8e-6 measured;
+    before the per-formation breaks the two agreed to 1e-9)."""
     out, err = multi_device_child.communicate(timeout=600)
     assert multi_device_child.returncode == 0, err[-3000:]
     child = json.loads(out.strip().splitlines()[-1])
     assert child["devices"] == 2
-    np.testing.assert_allclose(child["durations"], np.asarray(batch.duration), rtol=1e-9)
+    np.testing.assert_array_equal(child["breaks"], batch.problem.breaks)
+    np.testing.assert_allclose(child["durations"], np.asarray(batch.duration), rtol=1e-4)
 
 
 def test_duration_gradient_matches_finite_differences_of_casadi(formation, track, solved):
@@ -357,11 +378,12 @@ def test_result_profile_is_accepted_by_simulate_and_samples(solved, rollouts, tr
 
 
 def test_result_records_its_problem(solved, formation, track):
-    """The typed problem is what duration_gradient and stretch rebuild from: the refined CasADi check points
-    (more than the 1 a span it started from), optax's temperature."""
+    """The typed problem is what duration_gradient and stretch rebuild from: the breaks, the refined CasADi check
+    points (more than the 2 a span it started from), optax's temperature."""
     pc, po = solved["casadi"].problem, solved["optax"].problem
     assert pc.formation is formation and pc.track is track and pc.limits == LIMITS and pc.spans == po.spans == N
-    assert pc.check_tau.size > N + 1 and np.all(np.diff(pc.check_tau) > 0) and pc.t_end is None
+    assert pc.points_per_span == 2 and pc.knot_placement == "adaptive" and pc.breaks.shape == (N + 1,)
+    assert pc.check_tau.size > 2 * N + 1 and np.all(np.diff(pc.check_tau) > 0) and pc.t_end is None
     assert po.check_tau is None and po.t_end == pytest.approx(2e-4) and po.points_per_span == 10
     assert len(solved["casadi"].multipliers) == 2 * 2 * pc.check_tau.size * 4  # (kind, point, robot, wheel, sign)
 

@@ -100,7 +100,15 @@ def test_profile_is_the_exact_antiderivative(breaks):
 
 @pytest.mark.parametrize(
     "bad",
-    [5, [0.0, 0.5, 1.0], [0.0, 0.2, 0.1, 0.4, 0.6, 0.8, 0.9, 1.0], [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 1.0], [[0, 1]]],
+    [
+        5,
+        [0.0, 0.5, 1.0],
+        [0.0, 0.2, 0.1, 0.4, 0.6, 0.8, 0.9, 1.0],
+        [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 1.0],
+        [0.0, 0.2, np.nan, 0.4, 0.6, 0.8, 0.9, 1.0],
+        [0.0, 0.2, 0.3, 0.4, 0.6, 0.8, 0.9, np.inf],
+        [[0, 1]],
+    ],
 )
 def test_invalid_breaks_are_named(bad):
     with pytest.raises(ValueError, match="spans|breaks"):
