@@ -87,14 +87,13 @@ def _solve_one(
     anneal,
     chunk,
 ):
-    """On the spline's ``breaks`` (spans + 1,) (and their ``polynomials``, :func:`jaxbeam._spline.span_polynomials`),
-    Adam in
-    chunks of ``chunk`` steps, each followed by a check of the exact objective log(T·k) on the dense grid (``pps``
-    points a span), until over the last ``patience`` checks the best value improved by less than ``tol`` per 100
-    steps (or ``max_steps``). The temperature anneals geometrically from ``t_start`` to ``t_end`` over ``anneal``
-    steps while the learning rate follows a cosine from lr to lr/20, where both then stay. Between checks the
-    gradient sees only each span's ``active`` dense points that were nearest their limits at the last check
-    (every point when ``active`` ≥ the grid's).
+    """On the spline's ``breaks`` (spans + 1,) and their ``polynomials`` (:func:`jaxbeam._spline.span_polynomials`),
+    Adam in chunks of ``chunk`` steps, each followed by a check of the exact objective log(T·k) on the dense grid
+    (``pps`` points a span), until over the last ``patience`` checks the best value improved by less than ``tol``
+    per 100 steps (or ``max_steps``). The temperature anneals geometrically from ``t_start`` to ``t_end`` over
+    ``anneal`` steps while the learning rate follows a cosine from lr to lr/20, where both then stay. Between
+    checks the gradient sees only each span's ``active`` dense points that were nearest their limits at the last
+    check (every point when ``active`` ≥ the grid's).
 
     Returns:
         (c, T) of the best iterate exactly time-scaled on the dense grid and the final re-check's, log k of that
@@ -155,15 +154,7 @@ def _solve_one(
     return c, duration, log_k, n, done, breaks, local_violation(c, gains, recheck, limits, length)
 
 
-_STATIC = (
-    "active",
-    "patience",
-    "pps",
-    "anneal",
-    "chunk",
-    "batch_size",
-    "mesh",
-)  # max_steps is traced
+_STATIC = ("active", "patience", "pps", "anneal", "chunk", "batch_size", "mesh")  # max_steps is traced
 
 
 @partial(jax.jit, static_argnames=_STATIC)  # throughput-bound: XLA's default emitters
@@ -173,8 +164,7 @@ def _solve_batch(tables, splines, scalars, limits, *, active, patience, pps, ann
     device maps over its own slice of the batch (``shard_map``)."""
 
     def mapped(tables, splines, scalars, limits):
-        fixed = dict(active=active, patience=patience, pps=pps)
-        fixed.update(anneal=anneal, chunk=chunk)
+        fixed = dict(active=active, patience=patience, pps=pps, anneal=anneal, chunk=chunk)
         run = partial(_solve_one, limits=limits, **fixed)
         return jax.lax.map(lambda x: run(x[0], *x[1], *scalars), (tables, splines), batch_size=batch_size)
 

@@ -110,8 +110,7 @@ def adaptive_breaks(table, limits, spans: int):
     edges = jnp.linspace(0.0, 1.0, bins + 1, dtype=b.dtype)
     below = jumps[jnp.searchsorted(t / t[-1], edges, side="left")]  # binary search: compare_all was 8x slower
     below = below.at[-1].set(jumps[-1])  # the stop at τ = 1 belongs to the last bin
-    mass = below[1:] - below[:-1]  # per bin. Elementwise ops, gathers and shifted sums only (no scatter or
-    # convolution, whose batched forms sum in another order): a formation's breaks do not depend on its batch
+    mass = below[1:] - below[:-1]  # per bin, smoothed below by shifted sums (13 of them)
     sigma = ADAPT_WIDTH * _BINS_PER_SPAN
     reach = int(4 * sigma)
     kernel = np.exp(-0.5 * (np.arange(-reach, reach + 1) / sigma) ** 2)
