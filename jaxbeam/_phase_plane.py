@@ -160,6 +160,12 @@ def best_start(table, gains: Gains, limits: TracedLimits, breaks, dense: _spline
     return cands[jnp.argmin(values)]
 
 
+def adapts(limits) -> bool:
+    """Whether adaptive placement moves the breaks under these limits (not under a jerk limit: see
+    :func:`breaks_for`); the one place that rule lives."""
+    return limits.max_jerk is None
+
+
 def breaks_for(table, limits, spans: int, adaptive: bool, given=None):
     """The spline's breaks (spans + 1,): :func:`adaptive_breaks` when ``adaptive``, else ``given`` (a user's
     breaks, or uniform ones when ``None``); JAX, traceable (the optax backend places a batch's in one vmapped
@@ -169,7 +175,7 @@ def breaks_for(table, limits, spans: int, adaptive: bool, given=None):
     jumps to resolve, and spans shrunk around the phase plane's jumps (which ignores the jerk limit) made the
     optax solve's jerk rows ill-conditioned (durations 30-60% longer, measured on two tracks)."""
     uniform = jnp.asarray(_spline.uniform_breaks(spans), table.s.dtype)
-    if adaptive and limits.max_jerk is None:
+    if adaptive and adapts(limits):
         return adaptive_breaks(table, limits, spans)
     return uniform if given is None or adaptive else jnp.asarray(given, table.s.dtype)
 

@@ -34,7 +34,7 @@ import numpy as np
 from jaxbeam import _casadi_backend, _optax_backend, _spline, manoeuvre, tracking
 from jaxbeam._checks import positive
 from jaxbeam._compile import quick_jit
-from jaxbeam._phase_plane import initial_guess, spline_breaks
+from jaxbeam._phase_plane import adapts, initial_guess, spline_breaks
 from jaxbeam._status import Status
 from jaxbeam._time_scaling import (
     constraint_rows,
@@ -283,11 +283,11 @@ def time_optimal(
             f"knot_placement: breaks of shape {given.shape} do not fit spans={spans} and {count} formation(s): give "
             "(spans + 1,) breaks for every formation, or (B, spans + 1), one row a formation of a batch (optax)"
         )
-    # even breaks: asked for, given, or what adaptive placement gives under a jerk limit (see breaks_for)
+    # even breaks: asked for, given, or what adaptive placement gives under a jerk limit
     even = (
         placement == "uniform"
         or (given is not None and np.allclose(np.diff(given), 1 / spans))
-        or (placement == "adaptive" and limits.max_jerk is not None)
+        or (placement == "adaptive" and not adapts(limits))
     )
     if points_per_span is None:  # CasADi on uneven breaks: 2 a span left fewer points to add, in half the time
         points_per_span = (1 if even else 2) if backend == "casadi" else 10
