@@ -44,7 +44,8 @@ track, f = jb.corner_track(), jb.Formation()
 profile = jb.speed_profile(track, 0.2)
 motion, beta_f0, dt = jb.PathMotion(track, profile), initial_angles(f, None), jnp.asarray(0.05)
 args = (f, motion, beta_f0, dt)
-out["rollout_compile_s"], out["rollout_run_s"] = timed(rollout_steps.lower(*args, 1070, RK4(), 2), *args)
+plain = jax.jit(rollout_steps.__wrapped__, static_argnames=("n_steps", "integrator", "order"))  # XLA_FLAGS alone
+out["rollout_compile_s"], out["rollout_run_s"] = timed(plain.lower(*args, 1070, RK4(), 2), *args)
 fs = jb.stack([jb.Formation(hitch_offset=0.05 + 0.02 * i) for i in range(16)])
 limits = TracedLimits.of(jb.WheelLimits(6.0, 20.0, 50.0), jnp.float64)
 args = (fs, track, profile, jnp.zeros((16, 2)), dt, limits)
@@ -53,7 +54,11 @@ out["sweep_compile_s"], out["sweep_run_s"] = timed(lowered, *args)
 print(json.dumps(out))
 """
 
-SETTINGS = {"default": "", "no_fusion_emitters": "--xla_cpu_use_fusion_emitters=false"}
+SETTINGS = {
+    "default": "",
+    "no_fusion_emitters": "--xla_cpu_use_fusion_emitters=false",
+    "no_fusion_emitters_O0": "--xla_cpu_use_fusion_emitters=false --xla_backend_optimization_level=0",
+}
 
 
 def main() -> None:
@@ -67,8 +72,12 @@ def main() -> None:
             done = subprocess.run([sys.executable, "-c", CHILD], env=env, capture_output=True, text=True, check=True)
             runs[name].append(json.loads(done.stdout.strip().splitlines()[-1]))
     median = {name: {k: statistics.median(r[k] for r in rs) for k in rs[0]} for name, rs in runs.items()}
-    ratio = {k: median["no_fusion_emitters"][k] / median["default"][k] for k in median["default"]}
-    emit({"repeats": args.repeats, "median": median, "no_fusion_emitters_over_default": ratio})
+    ratios = {
+        f"{name}_over_default": {k: median[name][k] / median["default"][k] for k in median["default"]}
+        for name in SETTINGS
+        if name != "default"
+    }
+    emit({"repeats": args.repeats, "settings": SETTINGS, "median": median, **ratios})
 
 
 if __name__ == "__main__":

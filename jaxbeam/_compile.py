@@ -1,11 +1,18 @@
-"""How jaxbeam's latency-bound programs are compiled: XLA:CPU's classic emitters, which compile faster.
+"""How jaxbeam's latency-bound programs are compiled: XLA:CPU's classic emitters at LLVM optimisation level 0.
 
-A single rollout, an emulation, a path table or a figure's track samples run once or a few times, so their
-first call is mostly XLA's compile. XLA:CPU's MLIR fusion emitters (its default) compile those programs about
-twice as slowly as the classic emitters (the paper's rollout with jerks: 4.3–4.8 s against 1.8–2.8 s on a 2-core
-CPU) for a run time within ~20 % (0.105 against 0.125 s); ``benchmarks/compile_flags.py`` measures both. The
-throughput-bound programs — :func:`jaxbeam.sweep`'s batch, the Monte Carlo, the batched optimiser — keep XLA's
-default. The option names an XLA debug flag that other backends ignore.
+A single rollout, an emulation, a path table, the optimiser's start or a figure's track samples run once or a
+few times, so their first call is mostly XLA's compile. Two XLA:CPU options trade run time for compile time there
+(``benchmarks/compile_flags.py`` measures them side by side, fresh processes, empty compilation cache; the paper's
+rollout with jerks on a 2-core CPU):
+
+* the classic emitters instead of XLA:CPU's MLIR fusion emitters (its default): compile 3.9 s against 6.9 s, run
+  time equal within noise;
+* LLVM's backend optimisation level 0 on top: compile 3.0 s, run 0.068 s against 0.051 s.
+
+So the first call costs ~2.9 s less than with XLA's defaults, and a program run a thousand times would lose ~17 s
+to the slower code: those — :func:`jaxbeam.sweep`'s batch, the Monte Carlo, the batched optimiser's loop — keep
+XLA's defaults (or the caller's: a call from inside a trace is compiled with the caller's options). The options
+name XLA debug flags that other backends ignore.
 """
 
 from __future__ import annotations
@@ -15,7 +22,7 @@ import functools
 import jax
 from jax._src import core as _jax_core
 
-QUICK_COMPILE = {"xla_cpu_use_fusion_emitters": False}
+QUICK_COMPILE = {"xla_cpu_use_fusion_emitters": False, "xla_backend_optimization_level": 0}
 
 
 def _top_level() -> bool:

@@ -12,9 +12,13 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.1")  # 0.
 # alone, unless a test asks for it (tests/test_cache.py).
 os.environ["JAXBEAM_CACHE_DIR"] = "off"
 # XLA:CPU's MLIR fusion emitters compile the suite's programs ~35% slower than the classic emitters, at equal run
-# time (benchmarks/compile_flags.py measures both side by side); the suite is mostly compiling. Test processes only.
+# time, and LLVM at optimisation level 0 compiles ~25% faster again for ~1.2-1.8x the run time
+# (benchmarks/compile_flags.py measures all three side by side); the suite is mostly compiling: 1356 s -> 1106 s on
+# one slow day of this 2-core machine. Test processes only.
 if "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_cpu_use_fusion_emitters=false".strip()
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ['XLA_FLAGS']} --xla_backend_optimization_level=0"
 
 import jax  # noqa: E402
 
