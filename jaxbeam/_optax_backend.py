@@ -30,7 +30,7 @@ import numpy as np
 import optax
 
 from jaxbeam import _spline
-from jaxbeam._compile import quick_jit
+from jaxbeam._compile import QUICK_COMPILE, quick_jit
 from jaxbeam._devices import shard_map, spread
 from jaxbeam._phase_plane import best_start, breaks_for
 from jaxbeam._status import Status
@@ -157,7 +157,6 @@ def _solve_one(
 _STATIC = ("active", "patience", "pps", "anneal", "chunk", "batch_size", "mesh")  # max_steps is traced
 
 
-@partial(jax.jit, static_argnames=_STATIC)  # throughput-bound: XLA's default emitters
 def _solve_batch(tables, splines, scalars, limits, *, active, patience, pps, anneal, chunk, batch_size, mesh):
     """The batch in one compiled loop, ``batch_size`` formations vmapped at a time (``lax.map``), so each group
     stops at its own convergence rather than at the slowest formation's. With a ``mesh`` (several devices) each
@@ -173,6 +172,16 @@ def _solve_batch(tables, splines, scalars, limits, *, active, patience, pps, ann
     batch, whole = jax.sharding.PartitionSpec("batch"), jax.sharding.PartitionSpec()
     sharded = shard_map(mapped, mesh=mesh, in_specs=(batch, batch, whole, whole), out_specs=batch)
     return sharded(tables, splines, scalars, limits)
+
+
+QUICK_BATCH = 8  # batches up to this size compile with QUICK_COMPILE (see _SOLVERS)
+# The loop is throughput-bound for a large batch (XLA's defaults), latency-bound for a few formations: one
+# formation's first solve compiled 7.0 s and ran 0.2 s with XLA's defaults on a 2-core CPU; QUICK_COMPILE saves ~3 s
+# of that compile and costs up to ~1.8x the run time, which is the better trade up to ~QUICK_BATCH formations.
+_SOLVERS = {
+    quick: jax.jit(_solve_batch, static_argnames=_STATIC, **({"compiler_options": QUICK_COMPILE} if quick else {}))
+    for quick in (False, True)
+}
 
 
 def _check_options(opts):
@@ -255,7 +264,7 @@ def solve(tables, spans, length, limits, opts, points_per_span, placement):
     adaptive = isinstance(placement, str) and placement == "adaptive"
     splines = _placed(tables, TracedLimits.of(limits), given, spans=int(spans), adaptive=adaptive)
     (tables, splines), mesh, count = spread((tables, splines))
-    out = _solve_batch(
+    out = _SOLVERS[batch <= QUICK_BATCH](
         tables,
         splines,
         (

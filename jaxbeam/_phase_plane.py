@@ -5,7 +5,8 @@ The time-optimal profile under rate and acceleration limits alone, by reachabili
 TOPP-RA: the velocity limit curve, a backward ``lax.scan`` for the controllable sets, a forward one for the
 greatest admissible path acceleration. It meets every limit at the table's stations and its time is within 1%
 of toppra's on the benchmark cases. Both backends start from :func:`best_start` (the optax solve inside its
-compiled loop; CasADi through :func:`initial_guess`, time-scaled onto its check points).
+compiled loop; CasADi through :func:`casadi_start` and :func:`initial_guess`, time-scaled onto its check
+points).
 """
 
 from __future__ import annotations
@@ -180,29 +181,35 @@ def breaks_for(table, limits, spans: int, adaptive: bool, given=None):
     return uniform if given is None or adaptive else jnp.asarray(given, table.s.dtype)
 
 
-@quick_jit(static_argnames=("spans",))
-def _adaptive(table, limits, spans):
-    return breaks_for(table, limits, spans, True)
-
-
-def spline_breaks(table, limits, spans: int, placement) -> np.ndarray:
-    """The breaks (spans + 1,) of one formation as float64 NumPy (for the CasADi backend) for a knot
-    ``placement``: ``"adaptive"``, ``"uniform"`` or given breaks (validated by the caller)."""
-    if isinstance(placement, str) and placement == "adaptive":
-        return _spline.as_breaks(np.asarray(_adaptive(table, TracedLimits.of(limits), spans), float))
-    return _spline.as_breaks(spans if isinstance(placement, str) else placement)
-
-
-@quick_jit
-def _best_start(table, limits, length, breaks):
+@quick_jit(static_argnames=("spans", "adaptive"))
+def _placed_start(table, limits, length, spans, adaptive, given):
+    breaks = breaks_for(table, limits, spans, adaptive, given)
     gains = Gains.of(table, limits.max_jerk is not None)
-    return best_start(table, gains, limits, breaks, _spline.local_basis(breaks, 10), length)
+    return breaks, best_start(table, gains, limits, breaks, _spline.local_basis(breaks, 10), length)
 
 
-def initial_guess(table, basis: _spline.SplineBasis, length: float, limits):
-    """A feasible start for the CasADi solve: :func:`best_start` on the spline, time-scaled so that every limit
-    holds at ``basis``' check points and one is reached. Returns ``(c (M,), duration)``."""
-    breaks = jnp.asarray(basis.breaks)
-    c = np.asarray(_best_start(table, TracedLimits.of(limits), float(table.s[-1]), breaks), float)
-    c, duration, _ = time_scale(c, length / float(basis.w @ c), table, basis, limits, speed_up=True)
+def casadi_start(table, limits, spans: int, placement):
+    """The CasADi solve's breaks and start, in one compiled program (the phase plane traced and compiled once).
+
+    Args:
+        table: one formation's path table. limits: :class:`~jaxbeam.limits.WheelLimits`. spans: spline spans.
+        placement: ``"adaptive"``, ``"uniform"`` or given breaks (spans + 1,) (validated by the caller).
+
+    Returns:
+        ``(breaks, shape)`` as float64 NumPy: the breaks (spans + 1,) and :func:`best_start`'s speed shape (M,)
+        on them (mean 1), for :func:`initial_guess` to time-scale onto the solve's check points.
+    """
+    adaptive = isinstance(placement, str) and placement == "adaptive"
+    given = _spline.as_breaks(spans if isinstance(placement, str) else placement)  # float64, as the user gave them
+    breaks, shape = _placed_start(
+        table, TracedLimits.of(limits), float(table.s[-1]), spans, adaptive, jnp.asarray(given, table.s.dtype)
+    )
+    return _spline.as_breaks(np.asarray(breaks, float)) if adaptive else given, np.asarray(shape, float)
+
+
+def initial_guess(table, basis: _spline.SplineBasis, length: float, limits, shape):
+    """A feasible start for the CasADi solve: the speed ``shape`` (M,) from :func:`casadi_start` on ``basis``'
+    breaks, time-scaled so that every limit holds at ``basis``' check points and one is reached. Returns
+    ``(c (M,), duration)``."""
+    c, duration, _ = time_scale(shape, length / float(basis.w @ shape), table, basis, limits, speed_up=True)
     return c, duration

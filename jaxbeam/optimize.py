@@ -34,7 +34,7 @@ import numpy as np
 from jaxbeam import _casadi_backend, _optax_backend, _spline, manoeuvre, tracking
 from jaxbeam._checks import positive
 from jaxbeam._compile import quick_jit
-from jaxbeam._phase_plane import adapts, initial_guess, spline_breaks
+from jaxbeam._phase_plane import adapts, casadi_start, initial_guess
 from jaxbeam._status import Status
 from jaxbeam._time_scaling import (
     constraint_rows,
@@ -311,9 +311,9 @@ def time_optimal(
 def _solve_casadi(problem, table, options, report):
     t0 = time.perf_counter()
     length, limits = float(problem.track.length), problem.limits
-    breaks = spline_breaks(table, limits, problem.spans, _placement_of(problem))
+    breaks, shape = casadi_start(table, limits, problem.spans, _placement_of(problem))
     basis = _spline.basis(breaks, problem.points_per_span)
-    c0, d0 = initial_guess(table, basis, length, limits)
+    c0, d0 = initial_guess(table, basis, length, limits, shape)
     c, duration, lam, iters, status, message, basis = _casadi_backend.solve(
         table, basis, length, limits, c0, d0, options
     )

@@ -9,7 +9,7 @@ import pytest
 
 import jaxbeam as jb
 from jaxbeam import _spline
-from jaxbeam._phase_plane import ADAPT_SHARE, adaptive_breaks, breaks_for, initial_guess, phase_plane
+from jaxbeam._phase_plane import ADAPT_SHARE, adaptive_breaks, breaks_for, casadi_start, initial_guess, phase_plane
 from jaxbeam._time_scaling import constraint_rows
 from jaxbeam.path import path_table, toppra_lower_bound
 
@@ -43,8 +43,10 @@ def test_phase_plane_meets_every_limit_where_acceleration_is_forced(table):
 def test_initial_guess_reaches_a_limit_and_is_near_toppra(table, limits):
     """The CasADi start: on its check points every limit holds and one is reached (time-scaled either way: at
     high limits the mean-1 shape is too slow) and it is within 10% of toppra."""
-    basis = _spline.basis(120, 1)  # CasADi's start on 120 spans
-    c, duration = initial_guess(table, basis, float(TIGHT.length), limits)
+    breaks, shape = casadi_start(table, limits, 120, "uniform")  # CasADi's start on 120 spans
+    np.testing.assert_array_equal(breaks, _spline.uniform_breaks(120))
+    basis = _spline.basis(breaks, 1)
+    c, duration = initial_guess(table, basis, float(TIGHT.length), limits, shape)
     rows = np.asarray(constraint_rows(jnp.asarray(c), duration, table, basis, limits))
     assert -1e-9 < rows.max() <= 1e-12
     assert duration * float(basis.w @ c) == pytest.approx(float(TIGHT.length), rel=1e-12)
@@ -81,8 +83,10 @@ def test_adaptive_breaks_are_uniform_under_a_jerk_limit_or_a_broken_plan(table):
 
 def test_initial_guess_on_adaptive_breaks_holds_and_is_near_toppra(table):
     limits = jb.WheelLimits(10.0, 20.0)
-    basis = _spline.basis(np.asarray(adaptive_breaks(table, limits.traced(), 120)), 2)
-    c, duration = initial_guess(table, basis, float(TIGHT.length), limits)
+    breaks, shape = casadi_start(table, limits, 120, "adaptive")  # breaks and start in one program
+    np.testing.assert_allclose(breaks, np.asarray(adaptive_breaks(table, limits.traced(), 120)), rtol=0, atol=1e-12)
+    basis = _spline.basis(breaks, 2)
+    c, duration = initial_guess(table, basis, float(TIGHT.length), limits, shape)
     rows = np.asarray(constraint_rows(jnp.asarray(c), duration, table, basis, limits))
     assert -1e-9 < rows.max() <= 1e-12
     assert 1.0 <= duration / toppra_lower_bound(table, limits, grid=800) < 1.1
