@@ -1,7 +1,9 @@
-"""Compile time and run time of the suite's typical programs with and without XLA:CPU's MLIR fusion emitters.
+"""Compile time and run time of the suite's typical programs with and without XLA:CPU's MLIR fusion emitters, and
+without them at LLVM optimisation level 0.
 
-The test suite sets ``--xla_cpu_use_fusion_emitters=false`` (tests/conftest.py) because it spends most of its
-time compiling. This benchmark backs that choice: for each setting, fresh processes (XLA flags are read once per
+The test suite sets ``--xla_cpu_use_fusion_emitters=false --xla_backend_optimization_level=0`` (tests/conftest.py),
+and jaxbeam's latency-bound programs compile with the same two options (jaxbeam/_compile.py), because their cost is
+mostly compiling. This benchmark backs that choice: for each setting, fresh processes (XLA flags are read once per
 process), interleaved, each compiling three programs with an empty compilation cache — a tiny eager operation,
 the default-course rollout with jerks, and a 16-formation sweep with a jerk limit — and timing one run of each.
 Reports the median over repeats, compile time apart from run time.
