@@ -10,9 +10,9 @@ rollout with jerks on a 2-core CPU):
 * LLVM's backend optimisation level 0 on top: compile 3.0 s, run 0.068 s against 0.051 s.
 
 So the first call costs ~2.9 s less than with XLA's defaults, and a program run a thousand times would lose ~17 s
-to the slower code: those — :func:`jaxbeam.sweep`'s batch, the Monte Carlo, the batched optimiser's loop — keep
-XLA's defaults (or the caller's: a call from inside a trace is compiled with the caller's options). The options
-name XLA debug flags that other backends ignore.
+to the slower code: those — :func:`jaxbeam.sweep`'s batch, the Monte Carlo, the optax loop over more than
+``_optax_backend.QUICK_BATCH`` formations — keep XLA's defaults (or the caller's: a call from inside a trace is
+compiled with the caller's options). The options name XLA debug flags that other backends ignore.
 """
 
 from __future__ import annotations

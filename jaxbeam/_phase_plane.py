@@ -204,7 +204,8 @@ def casadi_start(table, limits, spans: int, placement):
     breaks, shape = _placed_start(
         table, TracedLimits.of(limits), float(table.s[-1]), spans, adaptive, jnp.asarray(given, table.s.dtype)
     )
-    return _spline.as_breaks(np.asarray(breaks, float)) if adaptive else given, np.asarray(shape, float)
+    placed = adaptive and adapts(limits)  # else the breaks are ``given`` (uniform under a jerk limit), exactly
+    return _spline.as_breaks(np.asarray(breaks, float)) if placed else given, np.asarray(shape, float)
 
 
 def initial_guess(table, basis: _spline.SplineBasis, length: float, limits, shape):
