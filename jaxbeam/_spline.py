@@ -21,7 +21,6 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy.interpolate import BSpline
 
 from jaxbeam.profile import Profile
 
@@ -289,10 +288,28 @@ def local_basis(breaks, pps: int, polynomials=None) -> LocalBasis:
 
 
 def values(spans: int, tau, degree: int = DEGREE) -> np.ndarray:
-    """(P, spans + degree): every B-spline basis function (boundary ones included) at the points ``tau`` (P,) of a
-    uniform clamped spline of any ``degree`` (the beam motions of :mod:`jaxbeam.motion`)."""
+    """(P, spans + degree): every B-spline basis function (boundary ones included) at the points ``tau`` (P,) in
+    [0, 1] of a uniform clamped spline of any ``degree`` (the beam motions of :mod:`jaxbeam.motion`).
+
+    The Cox–de Boor recursion on the span of each point (τ = 1 belongs to the last span), in NumPy: SciPy's
+    ``BSpline.design_matrix`` (the tests' reference) costs ~1 s of ``import scipy.interpolate`` on every import.
+    """
+    tau = np.asarray(tau, float)
+    if tau.ndim != 1 or not np.all((tau >= 0.0) & (tau <= 1.0)):
+        raise ValueError(f"tau must be points (P,) in [0, 1], got shape {tau.shape}")
     t = np.concatenate([[0.0] * degree, np.linspace(0.0, 1.0, spans + 1), [1.0] * degree])
-    return BSpline.design_matrix(np.asarray(tau, float), t, degree).toarray()
+    j = np.clip(np.searchsorted(t, tau, side="right") - 1, degree, spans + degree - 1)  # t[j] <= τ < t[j + 1]
+    rows = np.arange(tau.size)
+    local = np.ones((tau.size, 1))  # B_{j-k..j} of degree k at τ, k = 0 … degree
+    for k in range(1, degree + 1):
+        left = tau[:, None] - t[j[:, None] + 1 - np.arange(k, 0, -1)]  # τ − t[j+1-k+r], r = 0 … k−1
+        right = t[j[:, None] + 1 + np.arange(k)] - tau[:, None]  # t[j+1+r] − τ
+        weight = local / (left + right)
+        local = np.concatenate([weight * right, np.zeros((tau.size, 1))], 1)
+        local[:, 1:] += weight * left
+    out = np.zeros((tau.size, spans + degree))
+    out[rows[:, None], j[:, None] - degree + np.arange(degree + 1)] = local
+    return out
 
 
 @functools.lru_cache(maxsize=16)

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import re
 import sys
 import time
@@ -100,12 +101,11 @@ def _json(path, data) -> None:
     write_text(path, json.dumps(_json_value(data), indent=2, sort_keys=True, allow_nan=False) + "\n")
 
 
-def _cell(value) -> str:
+def _cell(v: float) -> str:
     """One CSV field by the missing-value convention: NaN → empty, ±inf → inf/-inf, else 12 significant digits."""
-    v = float(value)
-    if np.isnan(v):
+    if math.isnan(v):
         return ""
-    if np.isinf(v):
+    if math.isinf(v):
         return "inf" if v > 0 else "-inf"
     return f"{v:.12g}"
 
@@ -113,7 +113,8 @@ def _cell(value) -> str:
 def _csv(path, header, rows) -> None:
     from jaxbeam._io import write_text
 
-    lines = [",".join(header)] + [",".join(_cell(v) for v in row) for row in rows]
+    values = np.asarray(rows, float).tolist()  # Python floats: math.isnan on them is ~10x np.isnan on NumPy scalars
+    lines = [",".join(header)] + [",".join(_cell(v) for v in row) for row in values]
     write_text(path, "\n".join(lines) + "\n")
 
 

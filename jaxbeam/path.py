@@ -17,7 +17,6 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy.integrate import cumulative_trapezoid
 
 from jaxbeam._compile import quick_jit
 from jaxbeam._pytree import pytree_dataclass
@@ -131,7 +130,8 @@ def toppra_lower_bound(table: PathTable, limits, *, grid: int = 500) -> float:
         raise ImportError("toppra_lower_bound needs toppra: pip install 'jaxbeam[test]'") from err
     ss = np.asarray(table.s, float)
     g = np.asarray(table.g, float).reshape(ss.size, -1)
-    path = ta.SplineInterpolator(ss, cumulative_trapezoid(g, ss, axis=0, initial=0))
+    alpha = np.concatenate([np.zeros((1, g.shape[1])), np.cumsum((g[1:] + g[:-1]) / 2 * np.diff(ss)[:, None], 0)])
+    path = ta.SplineInterpolator(ss, alpha)  # the wheel angles α(s) = ∫g ds by the trapezoid rule
     dof = g.shape[1]
     cons = [
         constraint.JointVelocityConstraint(np.tile([-limits.max_rate, limits.max_rate], (dof, 1))),

@@ -52,6 +52,16 @@ def test_uniform_breaks_reproduce_the_uniform_spline():
     )
 
 
+@pytest.mark.parametrize("spans, degree", [(1, 1), (3, 2), (12, 3), (7, 5)])
+def test_uniform_basis_values_equal_scipy(spans, degree):
+    tau = np.concatenate([np.random.default_rng(3).uniform(0, 1, 50), np.linspace(0, 1, spans + 1)])  # ends too
+    t = np.concatenate([[0.0] * degree, np.linspace(0.0, 1.0, spans + 1), [1.0] * degree])
+    expected = BSpline.design_matrix(tau, t, degree).toarray()
+    np.testing.assert_allclose(_spline.values(spans, tau, degree), expected, rtol=0, atol=1e-15)
+    with pytest.raises(ValueError, match=r"tau must be points \(P,\) in \[0, 1\]"):
+        _spline.values(spans, np.array([0.5, 1.2]), degree)
+
+
 def test_coarser_grids_are_bitwise_points_of_finer_ones(breaks):
     assert np.isin(_spline.span_points(breaks, 2), _spline.span_points(breaks, 10)).all()
     assert np.isin(_spline.span_points(breaks, 1), _spline.span_points(breaks, 3)).all()
