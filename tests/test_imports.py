@@ -1,6 +1,7 @@
 """The import graph of jaxbeam, read with `ast`: no cycle among its modules, no function-local import of a jaxbeam
 module (a deferred import hides a cycle; cli.py alone defers for a fast --help), and `import jaxbeam` stays free of
-pyplot. The checker is itself tested on small synthetic packages, so a red real-package test means the package."""
+pyplot and of SciPy's interpolate. The checker is itself tested on small synthetic packages, so a red real-package
+test means the package."""
 
 import ast
 import pathlib
@@ -221,8 +222,10 @@ def test_jaxbeam_has_no_function_local_imports_outside_cli():
 
 
 def test_import_jaxbeam_imports_matplotlib_only_when_jb_plot_is_used():
+    """... and never scipy.interpolate (about 1 s of every import when _spline used SciPy's BSpline)."""
     code = (
-        "import sys, jaxbeam as jb; before = 'matplotlib' in sys.modules; fig, ax = jb.plot.speed("
+        "import sys, jaxbeam as jb; before = 'matplotlib' in sys.modules or 'scipy.interpolate' in sys.modules; "
+        "fig, ax = jb.plot.speed("
         "type('T', (), {'t': [0.0, 1.0], 'speed': [0.0, 0.2]})()); "
         "print(before, 'matplotlib' in sys.modules, 'matplotlib.pyplot' in sys.modules, type(fig).__name__)"
     )
