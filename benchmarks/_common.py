@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import platform
 import sys
 import time
@@ -68,8 +69,13 @@ def device_info() -> dict:
     }
 
 
-def emit(result: dict) -> str:
-    """Prints the result as JSON and returns the text."""
+def emit(result: dict, out=None) -> str:
+    """Prints the result as JSON, writes it to the file ``out`` too when given (through a temporary renamed onto
+    it, so an interrupted run leaves the old file whole), and returns the text."""
     text = json.dumps(result, indent=2, sort_keys=True)
     print(text)
+    if out:
+        with open(f"{out}.tmp", "w") as fh:
+            fh.write(text + "\n")
+        os.replace(f"{out}.tmp", out)
     return text

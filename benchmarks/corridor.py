@@ -18,8 +18,6 @@ envelopes of centreline-following and of the optimised manoeuvre in a 0.55 m hal
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import time
 
 import jax
@@ -144,12 +142,7 @@ def main():
         "meets_target": bool(res.width <= 0.55),
         "device": device_info(),
     }
-    emit(out)
-    if args.out:
-        tmp = args.out + ".tmp"
-        with open(tmp, "w") as fh:
-            json.dump(out, fh, indent=2, sort_keys=True)
-        os.replace(tmp, args.out)
+    emit(out, args.out)
 
 
 if __name__ == "__main__":

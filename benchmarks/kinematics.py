@@ -84,10 +84,9 @@ def main(argv=None):
         for d in ("float32", "float64")
         for k in ("ik", "fk")
     )
-    text = json.dumps(results, indent=2, sort_keys=True)
-    print(text)
-    if args.out:
-        args.out.write_text(text + "\n")
+    from _common import emit  # here: _common imports jax, which this parent process keeps out of its dtype choice
+
+    emit(results, args.out)
 
 
 if __name__ == "__main__":

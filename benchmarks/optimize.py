@@ -201,11 +201,7 @@ def main(argv=None):
     out["c2_over_toppra_at_default_min"] = min(over)  # never below: ≥ 0 up to toppra's own convergence
     out["c2_over_toppra_limit_min"] = min(r[f"{b}_over_toppra_limit"] for r in out["grid"] for b in ("casadi", "optax"))
     out["backends_max_difference"] = max(abs(r["optax_over_casadi"]) for r in out["grid"])
-    text = emit(out)
-    if args.out:
-        with open(f"{args.out}.tmp", "w") as fh:
-            fh.write(text + "\n")
-        os.replace(f"{args.out}.tmp", args.out)
+    emit(out, args.out)
 
 
 if __name__ == "__main__":

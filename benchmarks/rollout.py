@@ -215,11 +215,7 @@ def main(argv=None):
         results["sweep_memory"] = mem
     results["targets"] = {"simulate_first_call_fresh_process_max_s": 1.5}
     results["simulate_first_call_fresh_process_min_s"] = min(results["simulate_first_call_fresh_process_s"])
-    text = emit(results)
-    if args.out:
-        with open(f"{args.out}.tmp", "w") as fh:
-            fh.write(text + "\n")
-        os.replace(f"{args.out}.tmp", args.out)
+    emit(results, args.out)
 
 
 if __name__ == "__main__":

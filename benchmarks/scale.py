@@ -255,12 +255,7 @@ def main(argv=None):
         results["growth"] = growth(track, profile)
         plot_growth(results["growth"], args.plot)
         results["growth_plot"] = args.plot
-    text = emit(results)
-    if args.out:
-        tmp = f"{args.out}.tmp"
-        with open(tmp, "w") as fh:
-            fh.write(text + "\n")
-        os.replace(tmp, args.out)
+    emit(results, args.out)
 
 
 if __name__ == "__main__":

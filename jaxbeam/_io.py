@@ -8,18 +8,30 @@ import tempfile
 from pathlib import Path
 
 
-@contextlib.contextmanager
-def atomic_path(path: str | os.PathLike):
-    """Yields a temporary path beside ``path`` (same suffix); renames it onto ``path`` on success."""
+def temporary_beside(path) -> str:
+    """A new empty file beside ``path`` with its suffix (a hidden name), to be filled and then :func:`commit`-ted."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
     os.close(fd)
+    return tmp
+
+
+def commit(tmp, path) -> None:
+    """Renames the finished temporary ``tmp`` onto ``path`` (atomic on one file system), with the permissions a new
+    file gets under the umask (mkstemp creates it 0600)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
+    os.replace(tmp, path)
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike):
+    """Yields a temporary path beside ``path`` (same suffix); renames it onto ``path`` on success."""
+    tmp = temporary_beside(path)
     try:
         yield tmp
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
+        commit(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)

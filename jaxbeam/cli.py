@@ -228,11 +228,16 @@ def cmd_simulate(args) -> int:
     for message in report.warnings():
         print(f"jaxbeam simulate: warning: {message}", file=sys.stderr)
     paper = args.config is None and args.peak_speed is None  # the paper's own scenario: titles say "Fig. N"
-    paths = plot.paper_figures(traj, out, formation=f, track=track, paper=paper, fmt=args.format, dpi=args.dpi)
-    if sc.output.get("animation", True) and not args.no_animation:
-        paths += plot.animate(
-            f, emu, out / "emulator.gif", frames=sc.output.get("frames", 120), fps=sc.output.get("fps", 15), track=track
-        )
+    figures = plot.paper_figures(  # written by a helper process while this one renders the animation
+        traj, out, formation=f, track=track, paper=paper, fmt=args.format, dpi=args.dpi, background=True
+    )
+    movie = []
+    try:
+        if sc.output.get("animation", True) and not args.no_animation:
+            frames, fps = sc.output.get("frames", 120), sc.output.get("fps", 15)
+            movie = plot.animate(f, emu, out / "emulator.gif", frames=frames, fps=fps, track=track)
+    finally:  # the figures are complete (or their temporaries gone) whatever the animation did
+        paths = figures.wait() + movie
     columns = {
         "t": traj.t,
         "s": traj.s,

@@ -16,7 +16,12 @@ from __future__ import annotations
 
 import contextlib
 import numbers
+import os
+import pickle
 import shutil
+import subprocess
+import sys
+import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -33,7 +38,7 @@ from PIL import Image
 
 from jaxbeam import dh, geometry
 from jaxbeam._compile import quick_jit
-from jaxbeam._io import atomic_path
+from jaxbeam._io import atomic_path, commit, temporary_beside
 
 __all__ = [
     "animate",
@@ -44,6 +49,7 @@ __all__ = [
     "junction_angles",
     "optimisation_figures",
     "paper_figures",
+    "PendingFigures",
     "save",
     "speed",
     "tracking_error",
@@ -522,24 +528,108 @@ def error_histogram(mc, *, field: str = "max_error", bins: int = 40, ax=None, st
 # --- writers ---------------------------------------------------------------------------------------------------
 
 
+def _save_plan(path, dpi) -> tuple[Path, dict]:
+    """``path`` and the ``savefig`` arguments that write it (format from the suffix, ``dpi``), checked."""
+    path = Path(path)
+    fmt = path.suffix[1:].lower()
+    if fmt not in FORMATS:
+        raise ValueError(f"save: path {str(path)!r} has suffix {path.suffix!r}; give a path ending .png, .svg or .pdf")
+    return path, {"dpi": _check_dpi(dpi), "format": fmt, "metadata": _METADATA[fmt]}
+
+
+def _save_rc() -> dict:
+    """rcParams while saving: a fixed SVG hash salt unless the user set one (same figure, same bytes)."""
+    return {"svg.hashsalt": "jaxbeam"} if matplotlib.rcParams["svg.hashsalt"] is None else {}
+
+
 def save(fig, path, *, dpi: int = 200) -> Path:
     """Writes ``fig`` atomically to ``path``, its format from the suffix (.png, .svg or .pdf), at ``dpi``.
 
     SVG and PDF carry no date, so the same figure gives the same bytes. Returns the path.
     """
-    path = Path(path)
-    fmt = path.suffix[1:].lower()
-    if fmt not in FORMATS:
-        raise ValueError(f"save: path {str(path)!r} has suffix {path.suffix!r}; give a path ending .png, .svg or .pdf")
-    dpi = _check_dpi(dpi)
+    path, kwargs = _save_plan(path, dpi)
     root = getattr(fig, "figure", fig)  # a SubFigure saves through its figure
-    rc = {"svg.hashsalt": "jaxbeam"} if matplotlib.rcParams["svg.hashsalt"] is None else {}
-    with atomic_path(path) as tmp, matplotlib.rc_context(rc):
-        root.savefig(tmp, dpi=dpi, format=fmt, metadata=_METADATA[fmt])
+    with atomic_path(path) as tmp, matplotlib.rc_context(_save_rc()):
+        root.savefig(tmp, **kwargs)
     return path
 
 
-def paper_figures(traj, out_dir, *, formation=None, track=None, paper=False, fmt="png", dpi=200, style=None):
+# The helper process of PendingFigures: matplotlib only (the pickled figures import nothing of jaxbeam or JAX).
+_WRITER = """
+import pickle, sys
+import matplotlib
+with open(sys.argv[1], "rb") as fh:
+    with matplotlib.rc_context(pickle.load(fh)):
+        for fig, tmp, kwargs in pickle.load(fh):
+            fig.savefig(tmp, **kwargs)
+"""
+
+
+def _runtime_rc() -> dict:
+    """The rcParams this process changed since matplotlib's import, for the helper (which reads the same
+    matplotlibrc), and :func:`_save_rc`'s."""
+    changed = {}
+    for key, value in matplotlib.rcParams.items():
+        with contextlib.suppress(Exception):  # a value that does not compare is left at the helper's own
+            if key != "backend" and value != matplotlib.rcParamsOrig[key]:
+                changed[key] = value
+    return {**changed, **_save_rc()}
+
+
+class PendingFigures:
+    """Figures being written by a helper Python process while the caller goes on (:func:`paper_figures` with
+    ``background=True``; the CLI renders the animation meanwhile, one core each).
+
+    The helper imports matplotlib only and receives the figures pickled, with the rcParams changed in this process.
+    :meth:`wait` returns the paths once every file is written; each is renamed from a hidden temporary beside it, so
+    none is ever seen half-written. If the figures do not pickle, the helper cannot start or it fails, :meth:`wait`
+    writes them in this process instead: the same files either way. Call :meth:`wait` once the other work is done
+    (until then the temporaries exist).
+    """
+
+    def __init__(self, jobs):
+        self._jobs = [(getattr(fig, "figure", fig), path, kwargs) for fig, path, kwargs in jobs]
+        self._temps = [temporary_beside(path) for _, path, _ in self._jobs]
+        self._process, self._payload, self._paths = None, None, None
+        try:
+            fd, self._payload = tempfile.mkstemp(prefix="jaxbeam-figures.", suffix=".pickle")
+            with os.fdopen(fd, "wb") as fh:
+                pickle.dump(_runtime_rc(), fh)
+                pickle.dump([(fig, tmp, kw) for (fig, _, kw), tmp in zip(self._jobs, self._temps, strict=True)], fh)
+            self._process = subprocess.Popen(
+                [sys.executable, "-c", _WRITER, self._payload],
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.PIPE,
+            )
+        except (OSError, pickle.PicklingError, TypeError, AttributeError):  # written here by wait() instead
+            self._process = None
+
+    def wait(self) -> list[Path]:
+        """Waits for the helper and returns the paths written, in the order given (the same list on later calls)."""
+        if self._paths is not None:
+            return self._paths
+        helped = False
+        if self._process is not None:
+            self._process.communicate()
+            helped = self._process.returncode == 0
+        try:
+            for (fig, path, kwargs), tmp in zip(self._jobs, self._temps, strict=True):
+                if not helped:
+                    with matplotlib.rc_context(_save_rc()):
+                        fig.savefig(tmp, **kwargs)
+                commit(tmp, path)
+        finally:
+            for leftover in [*self._temps, self._payload]:
+                if leftover is not None and os.path.exists(leftover):
+                    os.unlink(leftover)
+        self._paths = [path for _, path, _ in self._jobs]
+        return self._paths
+
+
+def paper_figures(
+    traj, out_dir, *, formation=None, track=None, paper=False, fmt="png", dpi=200, style=None, background=False
+):
     """Writes the trajectory, speed, beam rate, wheel rates per robot and junction angle figures.
 
     Args:
@@ -548,10 +638,13 @@ def paper_figures(traj, out_dir, *, formation=None, track=None, paper=False, fmt
         track: drawn under the paths (default none).
         paper: ``True`` only for the paper's own scenario: titles then carry "Fig. 3" … "Fig. 7" (default False).
         fmt: "png" (default), "svg" or "pdf". dpi: dots per inch (default 200). style: as for :func:`trajectory`.
+        background: write the files in a helper process and return at once (default False): see
+            :class:`PendingFigures`.
 
     Returns:
         The paths written: ``trajectory``, ``speed``, ``beam_rate``, ``wheel_rates_robot1`` … ``robotn``,
-        ``junction_angles``, each with the suffix ``.fmt``.
+        ``junction_angles``, each with the suffix ``.fmt``; with ``background=True`` a :class:`PendingFigures`
+        whose ``wait()`` returns them once they are written.
     """
     fmt, dpi, out = _check_fmt(fmt), _check_dpi(dpi), Path(out_dir)
 
@@ -576,6 +669,8 @@ def paper_figures(traj, out_dir, *, formation=None, track=None, paper=False, fmt
             )
         )
     figures.append(("junction_angles", junction_angles(traj, style=style)))
+    if background:
+        return PendingFigures([(fig, *_save_plan(out / f"{name}.{fmt}", dpi)) for name, (fig, _) in figures])
     return [save(fig, out / f"{name}.{fmt}", dpi=dpi) for name, (fig, _) in figures]
 
 

@@ -136,7 +136,7 @@ def test_simulate_writes_everything_and_is_deterministic(tmp_path, config):
     for name in ("trajectory.csv", "trajectory.npz", "summary.json"):
         assert (out1 / name).stat().st_size > 0, name
     assert len(list(out1.glob("*.png"))) >= 5 and list(out1.glob("emulator.*"))  # figures and the animation
-    for name in ("trajectory.csv", "summary.json"):
+    for name in ["trajectory.csv", "summary.json"] + [p.name for p in out1.glob("*.png")]:  # figures: a helper's
         assert (out1 / name).read_bytes() == (out2 / name).read_bytes(), name
     summary = _strict_json((out1 / "summary.json").read_text())
     assert summary["emulator_max_drift_m"] < 1e-4

@@ -325,6 +325,36 @@ def test_formats_dpi_names_and_bad_arguments(tmp_path, monkeypatch):
     assert [p.name for p in opt] == ["optimal_speed.svg"] + [f"optimal_wheel_rates_robot{i}.svg" for i in (1, 2, 3)]
 
 
+def test_background_figures_equal_the_foreground_ones_and_fall_back_when_the_helper_fails(tmp_path, monkeypatch):
+    """paper_figures(background=True) writes the same bytes (SVG: no date, fixed salt) from a helper process, with
+    the rcParams changed in this process (svg.fonttype is read while saving), leaves no temporaries, and writes
+    the same files here when the helper cannot start or fails."""
+    run = _fake(2)
+    dirs = {k: tmp_path / k for k in ("here", "helper", "no_python", "failing")}
+    for d in dirs.values():
+        d.mkdir()
+    with matplotlib.rc_context({"svg.fonttype": "none"}):  # text kept as <text>, not paths
+        here = plot.paper_figures(run, dirs["here"], fmt="svg", dpi=20)
+        pending = plot.paper_figures(run, dirs["helper"], fmt="svg", dpi=20, background=True)
+        assert isinstance(pending, plot.PendingFigures)
+        helper = pending.wait()
+    assert pending.wait() is helper  # waiting again returns the same list
+    assert [p.name for p in helper] == [p.name for p in here]
+    assert "<text" in here[1].read_text()
+    for a, b in zip(here, helper, strict=True):
+        assert a.read_bytes() == b.read_bytes(), a.name
+    monkeypatch.setattr(plot.sys, "executable", str(tmp_path / "no-such-python"))
+    fallback = plot.paper_figures(run, dirs["no_python"], fmt="svg", dpi=20, background=True).wait()
+    monkeypatch.undo()
+    monkeypatch.setattr(plot, "_WRITER", "raise SystemExit(3)")
+    failed = plot.paper_figures(run, dirs["failing"], fmt="svg", dpi=20, background=True).wait()
+    for paths in (fallback, failed):
+        assert [p.name for p in paths] == [p.name for p in here]
+        assert all(p.read_bytes().startswith(b"<?xml") for p in paths)
+    for d in dirs.values():  # nothing but the figures: no temporaries left behind
+        assert sorted(q.name for q in d.iterdir()) == sorted(p.name for p in here), d
+
+
 def test_style_applies_while_drawing_and_is_checked(run):
     before = dict(matplotlib.rcParams)
     _, ax = plot.speed(run.traj, style={"lines.linewidth": 3.5, "axes.facecolor": "#eeeeee"})
