@@ -9,6 +9,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxbeam._compile import loop_jit
+
 
 class _JaxCallback(ca.Callback):
     """A JAX function of the flat variables as a CasADi function, with an optional Jacobian callback."""
@@ -70,8 +72,8 @@ def ipopt(name, stacked, x0, lbg, ubg, *, lbx=None, ubx=None, options=None, one_
     """
     x0 = np.asarray(x0, float).ravel()
     n = x0.size
-    jac = LastPoint(jax.jit(jax.jacfwd(lambda x: (stacked(x),) * 2, has_aux=True)))
-    value = (lambda x: jac(x)[1]) if one_program else LastPoint(jax.jit(stacked))
+    jac = LastPoint(loop_jit(jax.jacfwd(lambda x: (stacked(x),) * 2, has_aux=True)))  # evaluated every iteration
+    value = (lambda x: jac(x)[1]) if one_program else LastPoint(loop_jit(stacked))
     m = int(value(x0).shape[0]) - 1
     jac_f = _JaxCallback(f"{name}_df", n, 1, n, lambda x: jac(x)[0][:1])
     jac_g = _JaxCallback(f"{name}_dg", n, m, n, lambda x: jac(x)[0][1:])

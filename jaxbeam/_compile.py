@@ -10,9 +10,15 @@ rollout with jerks on a 2-core CPU):
 * LLVM's backend optimisation level 0 on top: compile 3.0 s, run 0.068 s against 0.051 s.
 
 So the first call costs ~2.9 s less than with XLA's defaults, and a program run a thousand times would lose ~17 s
-to the slower code: those — :func:`jaxbeam.sweep`'s batch, the Monte Carlo, the optax loop over more than
-``_optax_backend.QUICK_BATCH`` formations — keep XLA's defaults (or the caller's: a call from inside a trace is
-compiled with the caller's options). The options name XLA debug flags that other backends ignore.
+to the slower code. Programs that run for seconds take the classic emitters alone (:data:`LOOP_COMPILE`,
+:func:`loop_jit`): the manoeuvre's Adam loops through the rollout and the IPOPT callbacks of
+:mod:`jaxbeam._casadi_jax`. On the README's manoeuvre example (fresh process, empty cache, 2-core CPU, XLA's
+default flags otherwise) XLA's compile fell from 106.8 s to 67.8 s and the whole call from 165.5 s to 119.6 s,
+with the same run time and the same duration to 1e-8 (with level 0 as well the run time grew by half).
+:func:`jaxbeam.sweep`'s batch, the Monte Carlo and the optax loop over more than ``_optax_backend.QUICK_BATCH``
+formations keep XLA's defaults (a 4096-formation sweep ran 19.4–22.9 s with the classic emitters against
+21.3–21.7 s: no clear gain to trade for the million-formation benchmark), as does any call from inside a trace,
+compiled with the caller's options. The options name XLA debug flags that other backends ignore.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ import jax
 from jax._src import core as _jax_core
 
 QUICK_COMPILE = {"xla_cpu_use_fusion_emitters": False, "xla_backend_optimization_level": 0}
+LOOP_COMPILE = {"xla_cpu_use_fusion_emitters": False}  # the classic emitters alone: LLVM optimises as usual
 
 
 def _top_level() -> bool:
@@ -33,13 +40,14 @@ def _top_level() -> bool:
     return bool(clean()) if clean is not None else False
 
 
-def quick_jit(fun=None, **jit_kwargs):
-    """``jax.jit`` compiled with :data:`QUICK_COMPILE` when called at top level, plain ``jax.jit`` (inlined) when
-    called inside a trace. Usable as ``@quick_jit`` or ``@quick_jit(static_argnames=...)``; the result has
-    ``lower`` (the top-level program's), ``_cache_size`` and ``__wrapped__`` like a jitted function."""
+def quick_jit(fun=None, *, options=QUICK_COMPILE, **jit_kwargs):
+    """``jax.jit`` compiled with ``options`` (:data:`QUICK_COMPILE` by default) when called at top level, plain
+    ``jax.jit`` (inlined) when called inside a trace. Usable as ``@quick_jit`` or
+    ``@quick_jit(static_argnames=...)``; the result has ``lower`` (the top-level program's), ``_cache_size`` and
+    ``__wrapped__`` like a jitted function."""
     if fun is None:
-        return functools.partial(quick_jit, **jit_kwargs)
-    quick = jax.jit(fun, compiler_options=QUICK_COMPILE, **jit_kwargs)
+        return functools.partial(quick_jit, options=options, **jit_kwargs)
+    quick = jax.jit(fun, compiler_options=options, **jit_kwargs)
     plain = jax.jit(fun, **jit_kwargs)
 
     @functools.wraps(fun)
@@ -49,3 +57,9 @@ def quick_jit(fun=None, **jit_kwargs):
     call.lower = quick.lower
     call._cache_size = lambda: quick._cache_size() + plain._cache_size()
     return call
+
+
+def loop_jit(fun=None, **jit_kwargs):
+    """:func:`quick_jit` with :data:`LOOP_COMPILE`: for programs that run long enough for LLVM's optimisation to
+    pay (the manoeuvre's Adam loops through the rollout, its IPOPT callbacks)."""
+    return quick_jit(fun, options=LOOP_COMPILE, **jit_kwargs)

@@ -38,7 +38,6 @@ import dataclasses
 import math
 import time
 from collections.abc import Callable
-from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -47,6 +46,7 @@ import optax
 
 from jaxbeam import _casadi_jax, _checks, _spline
 from jaxbeam._augmented_lagrangian import minimise
+from jaxbeam._compile import loop_jit
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam._status import Status
 from jaxbeam.formation import Formation
@@ -197,13 +197,13 @@ def _untangle_loss(problem: _Problem, free, u):
     return collide + bend + 0.1 * jnp.mean(rows**2), (jnp.min(distance), jnp.max(jnp.abs(beta)))
 
 
-@jax.jit
+@loop_jit
 def _entanglement(problem: _Problem, x):
     """(min clearance, max |β_f|/β_max) of x."""
     return _untangle_loss(problem, x[1:], x[0])[1]
 
 
-@jax.jit
+@loop_jit
 def _untangle(problem: _Problem, x, opt_state, steps, lr):
     """``steps`` Adam steps of the untangling penalty at fixed T (traced count: one compilation)."""
     opt = optax.adam(lr)
@@ -220,7 +220,7 @@ def _untangle(problem: _Problem, x, opt_state, steps, lr):
     return jnp.concatenate([x[:1], free]), opt_state, closest, bent
 
 
-@jax.jit
+@loop_jit
 def _retime(problem: _Problem, x):
     """x slowed (or sped up) uniformly so that its peak lies 0.1 % inside the wheel limits."""
     rows = problem.limit_rows(problem.rollout(x))
@@ -269,7 +269,7 @@ def _solve_casadi(problem: _Problem, x0, options):
     return y[:-2], raw, its
 
 
-_parts = jax.jit(lambda problem, x: problem.parts(x))
+_parts = loop_jit(lambda problem, x: problem.parts(x))
 _CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
@@ -302,7 +302,7 @@ def _solve_casadi_recovering(problem: _Problem, x0, options):
     return x2, raw2, its
 
 
-@jax.jit
+@loop_jit
 def _minimum_time(problem: _Problem, x0, outer, inner, lr):
     """Minimum T in an augmented Lagrangian: ``outer`` multiplier updates, each after ``inner`` Adam steps."""
     u_start = x0[0]
@@ -359,7 +359,7 @@ def _start(problems, x, batched, steps, lr):
     return _vmapped(_retime, batched, (0, 0))(problems, x), closest, bent
 
 
-@partial(jax.jit, static_argnames="n_steps")
+@loop_jit(static_argnames="n_steps")
 def _dense(problem: _Problem, x, n_steps: int):
     """The rollout at ``n_steps``, its slowdown factor onto the limits, its largest ratio to a limit and its
     clearance (one compiled program per shape)."""
@@ -473,7 +473,7 @@ def validate(formation, corridor, start, goal, limits, footprint, margin, beta_b
     return formations, start, goal, footprint, margin, beta_bound
 
 
-@jax.jit
+@loop_jit
 def _rest_clearance(formation, pose, corridor_, footprint):
     """Clearance of the formation at ``pose`` with the robots along the beam (β_f = 0), m."""
     beta_f = jnp.zeros((formation.n_robots,), jnp.result_type(float))
