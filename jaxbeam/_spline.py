@@ -296,7 +296,8 @@ def values(spans: int, tau, degree: int = DEGREE) -> np.ndarray:
     """
     tau = np.asarray(tau, float)
     if tau.ndim != 1 or not np.all((tau >= 0.0) & (tau <= 1.0)):
-        raise ValueError(f"tau must be points (P,) in [0, 1], got shape {tau.shape}")
+        seen = f"range [{tau.min():g}, {tau.max():g}]" if tau.size else "no points"
+        raise ValueError(f"tau must be points (P,) in [0, 1] (τ = t/T); got shape {tau.shape}, {seen}")
     t = np.concatenate([[0.0] * degree, np.linspace(0.0, 1.0, spans + 1), [1.0] * degree])
     j = np.clip(np.searchsorted(t, tau, side="right") - 1, degree, spans + degree - 1)  # t[j] <= τ < t[j + 1]
     rows = np.arange(tau.size)

@@ -41,6 +41,7 @@ from jaxbeam._compile import quick_jit
 from jaxbeam._io import atomic_path, commit, temporary_beside
 
 __all__ = [
+    "PendingFigures",
     "animate",
     "beam_rate",
     "envelope",
@@ -49,7 +50,6 @@ __all__ = [
     "junction_angles",
     "optimisation_figures",
     "paper_figures",
-    "PendingFigures",
     "save",
     "speed",
     "tracking_error",
