@@ -4,6 +4,8 @@ manoeuvre hand to IPOPT, with a limited-memory Hessian)."""
 
 from __future__ import annotations
 
+import functools
+
 import casadi as ca
 import jax
 import jax.numpy as jnp
@@ -57,13 +59,24 @@ class LastPoint:
         return self.value
 
 
-def ipopt(name, stacked, x0, lbg, ubg, *, lbx=None, ubx=None, options=None, one_program=False):
+@functools.lru_cache(maxsize=32)
+def _programs(stacked):
+    """The jitted ``(Jacobian and values, values)`` of a row function ``stacked(x, *args)``, one pair per function:
+    its data come in ``args`` (a pytree, traced), so repeated solves (a bisection over corridor widths, design
+    loops) reuse one compilation per shape, in this process and through the persistent cache."""
+    jac = loop_jit(jax.jacfwd(lambda x, args: (stacked(x, *args),) * 2, has_aux=True))  # evaluated every iteration
+    return jac, loop_jit(lambda x, args: stacked(x, *args))
+
+
+def ipopt(name, stacked, x0, lbg, ubg, *, args=(), lbx=None, ubx=None, options=None, one_program=False):
     """Solves min stacked(x)[0] s.t. lbg ≤ stacked(x)[1:] ≤ ubg, lbx ≤ x ≤ ubx with IPOPT.
 
     Args:
-        stacked: a JAX function of the flat variables (n,) giving the objective and the constraint rows in one
-            vector (1 + m,); its Jacobian is ``jax.jacfwd``'s (one JVP per variable, fewer than the rows). x0: the
-            start (n,). one_program: compile one program that gives the values with the Jacobian (fewer
+        stacked: a module-level JAX function ``stacked(x, *args)`` of the flat variables (n,) giving the objective
+            and the constraint rows in one vector (1 + m,); its Jacobian is ``jax.jacfwd``'s (one JVP per variable,
+            fewer than the rows). Its programs are compiled once per shape (:func:`_programs`), so it should not
+            close over data: pass them in ``args``. x0: the start (n,). args: the data of ``stacked`` (a tuple of
+            pytrees). one_program: compile one program that gives the values with the Jacobian (fewer
             compilations; each evaluation pays for the Jacobian) instead of two.
         options: IPOPT options over ours (limited-memory Hessian, quiet, tol 1e-6).
 
@@ -72,8 +85,9 @@ def ipopt(name, stacked, x0, lbg, ubg, *, lbx=None, ubx=None, options=None, one_
     """
     x0 = np.asarray(x0, float).ravel()
     n = x0.size
-    jac = LastPoint(loop_jit(jax.jacfwd(lambda x: (stacked(x),) * 2, has_aux=True)))  # evaluated every iteration
-    value = (lambda x: jac(x)[1]) if one_program else LastPoint(loop_jit(stacked))
+    jac_program, value_program = _programs(stacked)
+    jac = LastPoint(functools.partial(jac_program, args=tuple(args)))
+    value = (lambda x: jac(x)[1]) if one_program else LastPoint(functools.partial(value_program, args=tuple(args)))
     m = int(value(x0).shape[0]) - 1
     jac_f = _JaxCallback(f"{name}_df", n, 1, n, lambda x: jac(x)[0][:1])
     jac_g = _JaxCallback(f"{name}_dg", n, m, n, lambda x: jac(x)[0][1:])

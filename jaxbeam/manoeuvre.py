@@ -230,20 +230,17 @@ def _retime(problem: _Problem, x):
 _ELASTIC = 10.0  # objective weight of a clearance shortfall of one length unit, or of β_f one bound over
 
 
-def _elastic(problem: _Problem, u_start):
+def _elastic(y, problem: _Problem, u_start):
     """The NLP in y = (x, z, b) handed to IPOPT: minimise T/T_start + w·(margin − z)/scale + w·(b − 1) with the
     clearance ≥ z (z ≤ margin) and |β_f| ≤ b·β_max (b ≥ 1): an exact penalty whose start is strictly feasible
-    whatever the untangling reached, since IPOPT starts its barrier small only from a feasible point."""
-
-    def stacked(y):
-        x, z, b = y[:-2], y[-2], y[-1]
-        rows, beta, distance = problem.parts(x)
-        shortfall = (problem.margin - z) / problem.scale
-        objective = x[0] / u_start + _ELASTIC * (shortfall + (b - 1.0))
-        gap = (distance.ravel() - z) / problem.scale
-        return jnp.concatenate([objective[None], rows, beta - b, beta + b, gap])
-
-    return stacked
+    whatever the untangling reached, since IPOPT starts its barrier small only from a feasible point. Returns the
+    objective and the rows stacked (the problem and u_start are arguments: one compilation per shape)."""
+    x, z, b = y[:-2], y[-2], y[-1]
+    rows, beta, distance = problem.parts(x)
+    shortfall = (problem.margin - z) / problem.scale
+    objective = x[0] / u_start + _ELASTIC * (shortfall + (b - 1.0))
+    gap = (distance.ravel() - z) / problem.scale
+    return jnp.concatenate([objective[None], rows, beta - b, beta + b, gap])
 
 
 def _solve_casadi(problem: _Problem, x0, options):
@@ -264,8 +261,8 @@ def _solve_casadi(problem: _Problem, x0, options):
     ipopt = {"max_iter": int(options.get("max_iter", 200))}
     ipopt.update(bound_push=1e-6, bound_frac=1e-6, slack_bound_push=1e-6, slack_bound_frac=1e-6)
     ipopt.update(dict(options.get("ipopt", {})))
-    stacked = _elastic(problem, float(x0[0]))
-    y, raw, its = _casadi_jax.ipopt("corridor", stacked, y0, lbg, ubg, lbx=lbx, ubx=ubx, options=ipopt)
+    args = (problem, jnp.asarray(x0[0], y0.dtype))
+    y, raw, its = _casadi_jax.ipopt("corridor", _elastic, y0, lbg, ubg, args=args, lbx=lbx, ubx=ubx, options=ipopt)
     return y[:-2], raw, its
 
 

@@ -130,20 +130,22 @@ def _solve_optax(problem, free0, outer, inner, lr):
     return _augmented_lagrangian.minimise(parts, free0, outer, inner, opt, growth=3.0, rho_max=1e6)
 
 
+def _stacked(x, problem):
+    """The objective and the limit rows of the flat free control poses x (3·(M − 8),), stacked for IPOPT."""
+    err, rows = problem.parts(x.reshape(-1, 3))
+    return jnp.concatenate([err[None], rows])
+
+
 def _solve_casadi(problem, free0, options):
     """IPOPT with the wheel limits as hard constraints; the JAX rollout enters through CasADi callbacks that
     evaluate it and its Jacobian (forward-mode AD, one JVP per coefficient), with a limited-memory Hessian."""
     shape = free0.shape
-
-    def stacked(x):
-        err, rows = problem.parts(x.reshape(shape))
-        return jnp.concatenate([err[None], rows])
-
-    m = int(jax.eval_shape(stacked, jnp.asarray(free0).ravel()).shape[0]) - 1
+    m = int(jax.eval_shape(_stacked, jnp.asarray(free0).ravel(), problem).shape[0]) - 1
     ipopt = {"max_iter": int(options.get("max_iter", 150)), **dict(options.get("ipopt", {}))}
     x, status, _ = _casadi_jax.ipopt(
-        "tracking", stacked, np.asarray(free0).ravel(), -np.ones(m), np.ones(m), options=ipopt, one_program=True
-    )
+        "tracking", _stacked, np.asarray(free0).ravel(), -np.ones(m), np.ones(m), args=(problem,), options=ipopt,
+        one_program=True,
+    )  # fmt: skip
     return x.reshape(shape), status
 
 
