@@ -261,7 +261,7 @@ def _solve_casadi(problem: _Problem, x0, options):
     ipopt = {"max_iter": int(options.get("max_iter", 200))}
     ipopt.update(bound_push=1e-6, bound_frac=1e-6, slack_bound_push=1e-6, slack_bound_frac=1e-6)
     ipopt.update(dict(options.get("ipopt", {})))
-    args = (problem, jnp.asarray(x0[0], y0.dtype))
+    args = (problem, float(x0[0]))  # a Python float: weakly typed, as the constant it replaces
     y, raw, its = _casadi_jax.ipopt("corridor", _elastic, y0, lbg, ubg, args=args, lbx=lbx, ubx=ubx, options=ipopt)
     return y[:-2], raw, its
 
