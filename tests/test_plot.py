@@ -338,6 +338,7 @@ def test_background_figures_equal_the_foreground_ones_and_fall_back_when_the_hel
         pending = plot.paper_figures(run, dirs["helper"], fmt="svg", dpi=20, background=True)
         assert isinstance(pending, plot.PendingFigures)
         helper = pending.wait()
+    assert pending._process is not None and pending._process.returncode == 0  # the helper wrote them, no fallback
     assert pending.wait() is helper  # waiting again returns the same list
     assert [p.name for p in helper] == [p.name for p in here]
     assert "<text" in here[1].read_text()
