@@ -60,12 +60,34 @@ class LastPoint:
 
 
 @functools.lru_cache(maxsize=32)
-def _programs(stacked):
+def programs(stacked, batched: bool = False):
     """The jitted ``(Jacobian and values, values)`` of a row function ``stacked(x, *args)``, one pair per function:
     its data come in ``args`` (a pytree, traced), so repeated solves (a bisection over corridor widths, design
-    loops) reuse one compilation per shape, in this process and through the persistent cache."""
-    jac = loop_jit(jax.jacfwd(lambda x, args: (stacked(x, *args),) * 2, has_aux=True))  # evaluated every iteration
-    return jac, loop_jit(lambda x, args: stacked(x, *args))
+    loops) reuse one compilation per shape, in this process and through the persistent cache.
+
+    Called as ``jacobian(x, args=args) -> (J (1 + m, n), values (1 + m,))`` and ``values(x, args=args)``, the way
+    :func:`ipopt` calls them (the manoeuvre's untangling evaluates the same programs). ``batched=True`` gives the
+    programs ``jax.vmap``-ed over a leading axis of ``x`` and of every leaf of ``args[0]`` (the other args shared),
+    called positionally: ``jacobian(x (B, n), args)``.
+    """
+
+    def both(x, args):
+        return (stacked(x, *args),) * 2
+
+    def values(x, args):
+        return stacked(x, *args)
+
+    jac = jax.jacfwd(both, has_aux=True)
+    if not batched:
+        return loop_jit(jac), loop_jit(values)  # the Jacobian is evaluated at every iteration
+
+    def over_batch(fn):
+        def batched_fn(x, args):
+            return jax.vmap(fn, in_axes=(0, (0,) + (None,) * (len(args) - 1)))(x, args)
+
+        return loop_jit(batched_fn)
+
+    return over_batch(jac), over_batch(values)
 
 
 def ipopt(name, stacked, x0, lbg, ubg, *, args=(), lbx=None, ubx=None, options=None, one_program=False):
@@ -74,7 +96,7 @@ def ipopt(name, stacked, x0, lbg, ubg, *, args=(), lbx=None, ubx=None, options=N
     Args:
         stacked: a module-level JAX function ``stacked(x, *args)`` of the flat variables (n,) giving the objective
             and the constraint rows in one vector (1 + m,); its Jacobian is ``jax.jacfwd``'s (one JVP per variable,
-            fewer than the rows). Its programs are compiled once per shape (:func:`_programs`), so it should not
+            fewer than the rows). Its programs are compiled once per shape (:func:`programs`), so it should not
             close over data: pass them in ``args``. x0: the start (n,). args: the data of ``stacked`` (a tuple of
             pytrees). one_program: compile one program that gives the values with the Jacobian (fewer
             compilations; each evaluation pays for the Jacobian) instead of two.
@@ -85,7 +107,7 @@ def ipopt(name, stacked, x0, lbg, ubg, *, args=(), lbx=None, ubx=None, options=N
     """
     x0 = np.asarray(x0, float).ravel()
     n = x0.size
-    jac_program, value_program = _programs(stacked)
+    jac_program, value_program = programs(stacked)
     jac = LastPoint(functools.partial(jac_program, args=tuple(args)))
     value = (lambda x: jac(x)[1]) if one_program else LastPoint(functools.partial(value_program, args=tuple(args)))
     m = int(value(x0).shape[0]) - 1

@@ -14,10 +14,11 @@ of every body (:class:`~jaxbeam.geometry.Footprint`) from every wall (:func:`jax
 
 It is solved in two phases from the time-optimal motion along a ``guide`` track (which usually collides):
 
-1. **Untangle** (both backends): with T fixed, Adam moves the control poses to clear the walls by the margin and
-   keep β_f within its bound (squared penalties, plus a small weight on the wheel rates that keeps the path
-   smooth), differentiating through the rollout. The clearance and β_f depend only on the path, not on its
-   timing, so the result is then slowed uniformly onto the wheel limits: a feasible start.
+1. **Untangle** (both backends): with T fixed, Levenberg–Marquardt moves the control poses to clear the walls by
+   the margin and keep β_f within its bound (squared penalties, plus a small weight on the wheel rates that keeps
+   the path smooth), on the forward-mode Jacobian through the rollout that IPOPT uses next. The clearance and
+   β_f depend only on the path, not on its timing, so the result is then slowed uniformly onto the wheel limits:
+   a feasible start.
 2. **Minimise T**: ``backend="casadi"`` hands the objective and every row, with their Jacobians from JAX
    (forward mode), to IPOPT as hard constraints — elastic ones (clearance ≥ z ≤ margin, |β_f| ≤ b·β_max with
    b ≥ 1, the shortfalls penalised exactly), so that the start is strictly feasible whatever the untangling
@@ -72,7 +73,7 @@ RECHECK = 10
 CLEARANCE_TOLERANCE = 1e-3
 """m: how far the clearance may dip below the margin between optimised steps on the dense re-check."""
 _BACKENDS = ("casadi", "optax")
-_COMMON = ("start_steps", "start_lr", "rounds")
+_COMMON = ("start_steps", "rounds")
 _AL = ("outer", "inner", "lr")
 _OPTIONS = {"casadi": ("max_iter", "ipopt", *_AL, *_COMMON), "optax": (*_AL, *_COMMON)}
 
@@ -186,38 +187,6 @@ def _slowdown(rows):
     """The factor k by which slowing uniformly puts the peak of ``rows`` (:meth:`_Problem.limit_rows`) exactly on
     the limits (k < 1: it may speed up)."""
     return jnp.max(jnp.stack([jnp.max(jnp.abs(r)) ** (1.0 / p) for r, p in rows]))
-
-
-def _untangle_loss(problem: _Problem, free, u):
-    x = jnp.concatenate([u[None], free])
-    rows, beta, distance = problem.parts(x)
-    target = problem.margin + 0.5 * problem.scale  # aim past the margin: the smoothing term holds the path back
-    collide = jnp.sum(jax.nn.relu(target - distance) ** 2) / problem.scale**2
-    bend = jnp.sum(jax.nn.relu(jnp.abs(beta) - 0.9) ** 2)
-    return collide + bend + 0.1 * jnp.mean(rows**2), (jnp.min(distance), jnp.max(jnp.abs(beta)))
-
-
-@loop_jit
-def _entanglement(problem: _Problem, x):
-    """(min clearance, max |β_f|/β_max) of x."""
-    return _untangle_loss(problem, x[1:], x[0])[1]
-
-
-@loop_jit
-def _untangle(problem: _Problem, x, opt_state, steps, lr):
-    """``steps`` Adam steps of the untangling penalty at fixed T (traced count: one compilation)."""
-    opt = optax.adam(lr)
-    grad = jax.grad(_untangle_loss, argnums=1, has_aux=True)
-
-    def step(_, state):
-        free, opt_state = state
-        g, _ = grad(problem, free, x[0])
-        updates, opt_state = opt.update(g, opt_state, free)
-        return optax.apply_updates(free, updates), opt_state
-
-    free, opt_state = jax.lax.fori_loop(0, steps, step, (x[1:], opt_state))
-    _, (closest, bent) = _untangle_loss(problem, free, x[0])
-    return jnp.concatenate([x[:1], free]), opt_state, closest, bent
 
 
 @loop_jit
@@ -334,25 +303,106 @@ def _vmapped(fn, batched: bool, in_axes):
     return jax.vmap(fn, in_axes=in_axes) if batched else fn
 
 
-def _start(problems, x, batched, steps, lr):
-    """Phase 1 in chunks of 100 Adam steps until every formation clears the walls by its margin within the β_f
-    bound, or (after 1000 steps at least) the clearance has settled within half a length unit of it, or ``steps``
-    are spent; then each is slowed onto its limits. IPOPT mends a last millimetre from a settled path, but not
-    from a half-moved one (measured: converged in 24-41 iterations from settled starts, failed from 100 and 300
-    steps)."""
-    state = (_vmapped(lambda xi: optax.adam(lr).init(xi[1:]), batched, 0))(x)
-    untangle = _vmapped(_untangle, batched, (0, 0, 0, None, None))
-    margin, scale = np.asarray(problems.margin), np.asarray(problems.scale)
-    done, chunk, previous = 0, 100, -np.inf
-    while True:
-        closest, bent = (np.asarray(a) for a in _vmapped(_entanglement, batched, (0, 0))(problems, x))
-        clear = np.all(closest >= margin) and np.all(bent <= 0.95)
-        settled = done >= 1000 and np.all(closest - previous < 0.02 * scale) and np.all(bent <= 1.0)
-        if clear or (settled and np.all(closest >= margin - 0.5 * scale)) or done >= steps:
+_UNTANGLE_TARGET = 0.5  # the untangling aims this many length units past the margin (the smoothing term holds it back)
+_BEND = 0.9  # |β_f| / β_max beyond which the untangling penalises the junction angles
+_SMOOTH = 0.1  # weight of the mean squared ratio to the wheel limits in the untangling penalty
+
+
+def _untangling_residuals(values, jacobian, sizes, margin, scale):
+    """The untangling penalty as residuals r (the penalty is |r|²) from :func:`_elastic`'s rows at (z, b) = (0, 0),
+    where they are the limit rows, β_f / β_max (twice) and distance / scale: squared shortfalls of the clearance
+    below margin + ``_UNTANGLE_TARGET``·scale (in length units), of |β_f| beyond ``_BEND``·β_max, and
+    ``_SMOOTH`` × the mean squared ratio to the wheel limits (it keeps the path smooth).
+
+    Args:
+        values: (B, 1 + m) the rows; jacobian: (B, 1 + m, n + 2) their Jacobian in y = (x, z, b), or None.
+        sizes: (limit rows, β rows). margin, scale: (B,) m.
+
+    Returns:
+        ``(r (B, k), its Jacobian in the free control poses (B, k, n − 1) or None, closest (B,) m, bent (B,))``,
+        ``bent`` the largest |β_f| / β_max.
+    """
+    n_rows, n_beta = sizes
+    rows, beta = values[:, 1 : 1 + n_rows], values[:, 1 + n_rows : 1 + n_rows + n_beta]
+    gap = values[:, 1 + n_rows + 2 * n_beta :]
+    short = (margin / scale + _UNTANGLE_TARGET)[:, None] - gap
+    over, weight = np.abs(beta) - _BEND, math.sqrt(_SMOOTH / n_rows)
+    r = np.concatenate([np.maximum(short, 0.0), np.maximum(over, 0.0), weight * rows], -1)
+    closest, bent = np.min(gap, -1) * scale, np.max(np.abs(beta), -1)
+    if jacobian is None:
+        return r, None, closest, bent
+    free = jacobian[:, :, 1:-2]  # T (u) fixed; z and b are not variables here
+    j_rows, j_beta = free[:, 1 : 1 + n_rows], free[:, 1 + n_rows : 1 + n_rows + n_beta]
+    j_gap = free[:, 1 + n_rows + 2 * n_beta :]
+    d_short = -(short > 0).astype(float)[..., None]  # the derivative of max(short, 0) by the gap
+    d_over = ((over > 0) * np.sign(beta))[..., None]  # of max(|β| − bend, 0) by β
+    j = np.concatenate([d_short * j_gap, d_over * j_beta, weight * j_rows], 1)
+    return r, j, closest, bent
+
+
+def _start(problems, x, batched, steps, sizes):
+    """Phase 1: Levenberg–Marquardt on the untangling penalty (:func:`_untangling_residuals`) at fixed T, each
+    formation on its own damping, until it clears the walls by its margin within 0.95 β_max, or has settled (the
+    penalty fell by less than 1 % over 10 iterations) within half a length unit of the margin and within β_max,
+    or stalls (less than 0.1 % over 10 iterations, or no step lowers it), or ``steps`` iterations are spent; then
+    each is slowed onto its limits.
+
+    The Jacobians are those of IPOPT's program (:func:`_elastic`, forward mode, :func:`jaxbeam._casadi_jax.programs`):
+    no program of its own to compile. IPOPT mends a last millimetre from a settled path, but not from a half-moved
+    one. Measured on the README's hallway: clear after ~80 iterations (~4 s) where 1000 Adam steps took 23 s.
+
+    Args:
+        problems: a :class:`_Problem` (leaves with a leading B axis where ``batched``). x: (n,) or (B, n).
+        steps: iterations at most. sizes: (limit rows, β rows) of one formation.
+
+    Returns:
+        ``(x re-timed, closest (B,) m, bent (B,))``.
+    """
+    jacobian_program, value_program = _casadi_jax.programs(_elastic, batched)
+    margin = np.atleast_1d(np.asarray(problems.margin, float))
+    scale = np.atleast_1d(np.asarray(problems.scale, float))
+
+    def evaluate(x, with_jacobian):
+        y = jnp.asarray(np.concatenate([x, np.zeros((len(x), 2))], -1))
+        if batched:
+            out = jacobian_program(y, (problems, 1.0)) if with_jacobian else (None, value_program(y, (problems, 1.0)))
+        else:  # called as IPOPT calls them: the same compiled programs
+            call = jacobian_program if with_jacobian else value_program
+            out = call(y[0], args=(problems, 1.0))
+            out = (out[0][None], out[1][None]) if with_jacobian else (None, out[None])
+        jac, values = (None if a is None else np.asarray(a, float) for a in out)
+        return _untangling_residuals(values, jac, sizes, margin, scale)
+
+    x = np.array(x, float).reshape(len(margin), -1)
+    r, j, closest, bent = evaluate(x, True)
+    penalty = np.sum(r * r, -1)
+    history, damping = [penalty], np.full(len(x), 1e-2)
+    active = np.ones(len(x), bool)
+    for _ in range(steps):
+        clear = (closest >= margin) & (bent <= 0.95)
+        fell = (history[-11] - penalty) / history[-11] if len(history) > 10 else np.ones_like(penalty)
+        settled = (fell <= 0.01) & (closest >= margin - _UNTANGLE_TARGET * scale) & (bent <= 1.0)
+        stalled = (fell <= 1e-3) | (damping > 1e8)  # no step lowers the penalty any more: it cannot clear
+        active &= ~(clear | settled | stalled)
+        if not active.any():
             break
-        n = min(chunk, steps - done)
-        x, state, _, _ = untangle(problems, x, state, n, lr * 0.9 ** (done // chunk))  # finer steps as it settles
-        done, previous = done + n, closest
+        hessian = np.einsum("bki,bkj->bij", j, j)
+        diagonal = np.einsum("bii->bi", hessian)
+        scaled = damping[:, None] * (diagonal + 1e-9 * (1.0 + diagonal.max(-1, keepdims=True)))
+        gradient = np.einsum("bki,bk->bi", j, r)
+        step = np.linalg.solve(hessian + scaled[:, :, None] * np.eye(hessian.shape[-1]), -gradient[..., None])[..., 0]
+        trial = x.copy()
+        trial[active, 1:] += step[active]
+        r_trial, _, _, _ = evaluate(trial, False)
+        lower = np.sum(r_trial * r_trial, -1)
+        better = active & (lower < penalty)
+        damping = np.where(better, damping / 3, np.where(active, damping * 3, damping))
+        if better.any():
+            x[better] = trial[better]
+            r, j, closest, bent = evaluate(x, True)
+            penalty = np.sum(r * r, -1)
+        history.append(penalty)
+    x = jnp.asarray(x if batched else x[0])
     return _vmapped(_retime, batched, (0, 0))(problems, x), closest, bent
 
 
@@ -455,7 +505,7 @@ def validate(formation, corridor, start, goal, limits, footprint, margin, beta_b
     for key, value in options.items():
         if key == "ipopt" and not isinstance(value, dict):
             raise ValueError(f"options['ipopt']={_checks.describe(value)} must be a dict of IPOPT options")
-        if key in ("start_lr", "lr"):
+        if key == "lr":
             _checks.positive(f"options['{key}']", value, "a step size > 0")
         elif key != "ipopt" and (isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0):
             raise ValueError(f"options['{key}']={value!r} is invalid; give a whole number >= 0")
@@ -508,8 +558,8 @@ def through_corridor(
         footprint: the bodies (default AmigoBot). margin: required clearance at every step, m (≥ 0).
         beta_bound: bound on every |β_f|, rad (default 80°). backend: ``"casadi"`` or ``"optax"``.
         spans: B-spline spans of the motion (≥ 5; ``spans − 4`` free control poses). n_steps: RK4 steps of the
-            optimised rollout (the re-check takes ``RECHECK``× more). options: ``start_steps`` (Adam steps of the
-            untangling phase at most, 3000), ``start_lr`` (0.01), ``rounds`` (re-solves when the clearance dips
+            optimised rollout (the re-check takes ``RECHECK``× more). options: ``start_steps`` (Levenberg–Marquardt
+            iterations of the untangling phase at most, 200), ``rounds`` (re-solves when the clearance dips
             between steps, 2); casadi ``max_iter`` (200), ``ipopt`` (IPOPT options); ``outer`` (10), ``inner``
             (150), ``lr`` (0.002) of the augmented Lagrangian (optax's solver; casadi's recovery where IPOPT stops
             short of a solution that holds).
@@ -549,8 +599,9 @@ def through_corridor(
     batched = np.ndim(formation.beam_length) == 1
     stacked_problem = _stack(problems) if batched else problems[0]
     x = jnp.stack(xs) if batched else xs[0]
-    steps = int(options.get("start_steps", 3000))
-    x, _, _ = _start(stacked_problem, x, batched, steps, float(options.get("start_lr", 0.01)))
+    steps = int(options.get("start_steps", 200))
+    rows, beta, _ = jax.eval_shape(_parts, problems[0], xs[0])
+    x, _, _ = _start(stacked_problem, x, batched, steps, (rows.size, beta.size))
     starts = [np.asarray(x[b]) for b in range(len(problems))] if batched else [np.asarray(x)]
     if backend == "optax":
         solve = _optax_solver(options)

@@ -377,7 +377,7 @@ def _rows():
             ValueError,
             "options\\['max_iter'\\]",
         ),
-        ("corridor option lr", lambda: _through(options={"start_lr": -1.0}), ValueError, "options\\['start_lr'\\]"),
+        ("corridor option lr", lambda: _through(options={"lr": -1.0}), ValueError, "options\\['lr'\\]"),
         ("corridor same place", lambda: _through(goal=(-1.7, 0, 1.0)), ValueError, "share a position.*guide="),
         ("corridor batch casadi", lambda: _through(formation=BATCH), ValueError, "batch of 2.*backend='optax'"),
         ("corridor no accel", lambda: _through(limits=jb.WheelLimits(10.0)), ValueError, "max_accel"),

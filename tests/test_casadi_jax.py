@@ -26,5 +26,5 @@ def test_solves_with_new_data_on_one_compilation():
         )  # fmt: skip
         assert status == "Solve_Succeeded" and iterations > 0
         np.testing.assert_allclose(x, _projection(target, cap), atol=1e-6)
-    jacobian, values = _casadi_jax._programs(_rows)
+    jacobian, values = _casadi_jax.programs(_rows)
     assert jacobian._cache_size() == 1 and values._cache_size() == 1  # three solves, one program each

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import jaxbeam as jb
-from jaxbeam import manoeuvre
+from jaxbeam import _casadi_jax, manoeuvre
 from jaxbeam._status import Status
 
 F = jb.Formation()
@@ -67,7 +67,7 @@ def test_an_impassable_hallway_is_infeasible_with_its_best_clearance(narrow):
         LIMITS,
         footprint=jb.Footprint(body_length=0.2, body_width=0.15),
         **SMALL,
-        options={"start_steps": 200, "max_iter": 15, "rounds": 0, "outer": 1, "inner": 10},
+        options={"start_steps": 30, "max_iter": 15, "rounds": 0, "outer": 1, "inner": 10},
     )
     assert res.status is Status.INFEASIBLE and not res.success and not res.feasible
     assert res.min_clearance < 0.02 - 1e-3
@@ -91,6 +91,44 @@ def test_optax_batches_formations_and_each_result_is_what_it_claims():
         assert c >= 0.02 - 1e-3
         assert float(jnp.max(jnp.abs(traj.wheel_rates))) <= 1.01 * LIMITS.max_rate
         assert float(jnp.max(jnp.abs(traj.wheel_accel))) <= 1.01 * LIMITS.max_accel
+
+
+def test_untangling_residuals_are_the_penalty_and_their_jacobian_its_derivative():
+    """The Levenberg–Marquardt untangling reads its residuals and Jacobian off IPOPT's program (the elastic rows at
+    z = b = 0): |r|² equals the penalty written out from the rollout's parts, and 2 Jᵀr its directional
+    derivatives by central differences. At a start that cuts the inner corner, so the clearance terms are active."""
+    spans, n_steps = SMALL["spans"], SMALL["n_steps"]
+    dtype = jnp.float64
+    problem = manoeuvre._Problem(
+        F, jnp.asarray(START, dtype), jnp.asarray(GOAL, dtype), jnp.asarray(8.0, dtype), jb.hallway(0.55, leg=2.5), FP,
+        jnp.asarray(0.02, dtype), jnp.asarray(0.02, dtype), jnp.asarray(math.radians(80), dtype),
+        LIMITS.traced(dtype), n_steps, False,
+    )  # fmt: skip
+    rng = np.random.default_rng(0)
+    line = np.linspace(START, GOAL, spans - manoeuvre.DEGREE + 2)[1:-1]  # straight across the corner, perturbed
+    x = np.concatenate([[1.0], (line + 0.02 * rng.standard_normal(line.shape)).ravel()])
+    rows, beta, distance = (np.asarray(a) for a in manoeuvre._parts(problem, jnp.asarray(x)))
+    jacobian, values = _casadi_jax.programs(manoeuvre._elastic)
+    sizes, margin, scale = (rows.size, beta.size), np.array([0.02]), np.array([0.02])
+
+    def residuals(x, with_jacobian=False):
+        y = jnp.asarray(np.concatenate([x, [0.0, 0.0]]))
+        j, v = jacobian(y, args=(problem, 1.0)) if with_jacobian else (None, values(y, args=(problem, 1.0)))
+        j = None if j is None else np.asarray(j)[None]
+        return manoeuvre._untangling_residuals(np.asarray(v)[None], j, sizes, margin, scale)
+
+    r, j, closest, bent = residuals(x, True)
+    shortfall = np.maximum(0.02 + 0.5 * 0.02 - distance, 0.0) / 0.02
+    penalty = np.sum(shortfall**2) + np.sum(np.maximum(np.abs(beta) - 0.9, 0.0) ** 2) + 0.1 * np.mean(rows**2)
+    assert np.sum(shortfall > 0) > 0 and closest[0] == pytest.approx(distance.min())
+    assert bent[0] == pytest.approx(np.abs(beta).max()) and np.sum(r**2) == pytest.approx(penalty, rel=1e-12)
+    bend = np.maximum(np.abs(beta) - 0.9, 0.0)
+    expected = np.concatenate([shortfall.ravel(), bend, math.sqrt(0.1 / rows.size) * rows])
+    np.testing.assert_allclose(r[0], expected, rtol=1e-12, atol=1e-12)  # each residual in its place
+    for v in rng.standard_normal((3, x.size - 1)):
+        h = np.concatenate([[0.0], 1e-6 * v])
+        difference = (np.sum(residuals(x + h)[0] ** 2) - np.sum(residuals(x - h)[0] ** 2)) / 2e-6
+        assert 2 * r[0] @ j[0] @ v == pytest.approx(difference, rel=1e-5)
 
 
 class _Stub:
