@@ -11,11 +11,11 @@ rollout with jerks on a 2-core CPU):
 
 So the first call costs ~2.9 s less than with XLA's defaults, and a program run a thousand times would lose ~17 s
 to the slower code. Programs that run for seconds take the classic emitters alone (:data:`LOOP_COMPILE`,
-:func:`loop_jit`): the manoeuvre's augmented-Lagrangian loop through the rollout and the IPOPT callbacks of
-:mod:`jaxbeam._casadi_jax` (whose Jacobians the manoeuvre's untangling evaluates as well). On the README's
-manoeuvre example (fresh process, empty cache, 2-core CPU, XLA's default flags otherwise, with the untangling
-then still by Adam) XLA's compile fell from 106.8 s to 67.8 s and the whole call from 165.5 s to 119.6 s, with
-the same run time and the same duration to 1e-8 (with level 0 as well the run time grew by half).
+:func:`loop_jit`): the augmented-Lagrangian loops through the rollout (the manoeuvre's, fixed-time tracking's)
+and the IPOPT callbacks of :mod:`jaxbeam._casadi_jax` (whose Jacobians the manoeuvre's untangling evaluates as
+well). On the README's manoeuvre example (fresh process, empty cache, 2-core CPU, XLA's default flags otherwise,
+with the untangling then still by Adam) XLA's compile fell from 106.8 s to 67.8 s and the whole call from 165.5 s
+to 119.6 s, with the same run time and the same duration to 1e-8 (with level 0 as well the run time grew by half).
 :func:`jaxbeam.sweep`'s batch, the Monte Carlo and the optax loop over more than ``_optax_backend.QUICK_BATCH``
 formations keep XLA's defaults (a 4096-formation sweep ran 19.4–22.9 s with the classic emitters against
 21.3–21.7 s: no clear gain to trade for the million-formation benchmark), as does any call from inside a trace,

@@ -25,7 +25,7 @@ import optax
 
 from jaxbeam import _augmented_lagrangian, _casadi_jax, _spline
 from jaxbeam._checks import describe, positive
-from jaxbeam._compile import quick_jit
+from jaxbeam._compile import loop_jit
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam._status import Status
 from jaxbeam.formation import Formation
@@ -116,10 +116,11 @@ class _Problem:
         return err / 1e-4, jnp.concatenate(rows)
 
 
-@quick_jit
+@loop_jit
 def _solve_optax(problem, free0, outer, inner, lr):
     """Augmented Lagrangian: ``outer`` multiplier updates, each after ``inner`` Adam steps (counts and rate are
-    traced: one compilation whatever the options)."""
+    traced: one compilation whatever the options). It runs for seconds, so LLVM optimises it as usual
+    (:func:`~jaxbeam._compile.loop_jit`; measured: the default 800 steps in 14.3 s against 19.8 s at level 0)."""
     scale = jnp.mean(jnp.abs(free0 - problem.start)) + 1.0
 
     def parts(free):
