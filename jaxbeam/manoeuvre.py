@@ -380,7 +380,9 @@ def _start(problems, x, batched, steps, sizes):
     active = np.ones(len(x), bool)
     for _ in range(steps):
         clear = (closest >= margin) & (bent <= 0.95)
-        fell = (history[-11] - penalty) / history[-11] if len(history) > 10 else np.ones_like(penalty)
+        fell = np.ones_like(penalty)  # the penalty's relative fall over the last 10 iterations
+        if len(history) > 10:
+            fell = (history[-11] - penalty) / np.maximum(history[-11], np.finfo(float).tiny)
         settled = (fell <= 0.01) & (closest >= margin - _UNTANGLE_TARGET * scale) & (bent <= 1.0)
         stalled = (fell <= 1e-3) | (damping > 1e8)  # no step lowers the penalty any more: it cannot clear
         active &= ~(clear | settled | stalled)

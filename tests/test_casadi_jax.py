@@ -28,3 +28,18 @@ def test_solves_with_new_data_on_one_compilation():
         np.testing.assert_allclose(x, _projection(target, cap), atol=1e-6)
     jacobian, values = _casadi_jax.programs(_rows)
     assert jacobian._cache_size() == 1 and values._cache_size() == 1  # three solves, one program each
+
+
+def test_batched_programs_equal_the_programs_row_by_row():
+    """``batched=True`` maps over x and the first argument's leaves, sharing the others (the optax manoeuvre's
+    untangling evaluates a batch of formations this way)."""
+    xs, targets, cap = np.array([[0.3, -1.0], [2.0, 0.5]]), np.array([[2.0, 1.0], [0.5, -3.0]]), jnp.asarray(1.5)
+    jacobian, values = _casadi_jax.programs(_rows, batched=True)
+    j_batch, v_batch = jacobian(jnp.asarray(xs), (jnp.asarray(targets), cap))
+    one_jacobian, one_values = _casadi_jax.programs(_rows)
+    for b in range(2):
+        j, v = one_jacobian(jnp.asarray(xs[b]), args=(jnp.asarray(targets[b]), cap))
+        np.testing.assert_allclose(j_batch[b], j, rtol=1e-15)
+        np.testing.assert_allclose(v_batch[b], v, rtol=1e-15)
+        np.testing.assert_allclose(values(jnp.asarray(xs), (jnp.asarray(targets), cap))[b], v, rtol=1e-15)
+    np.testing.assert_allclose(j_batch[1], [[2 * (2.0 - 0.5), 2 * (0.5 + 3.0)], [1.0, 1.0]])  # 2(x - target), then 1s
