@@ -30,7 +30,7 @@ import jaxbeam as jb
 from jaxbeam.batch import _sweep_batch
 from jaxbeam.integrators import RK4
 from jaxbeam.limits import TracedLimits
-from jaxbeam.rollout import initial_angles, rollout_steps
+from jaxbeam.rollout import _ik_rollout, initial_angles
 
 def timed(lowered, *args):
     t0 = time.perf_counter(); compiled = lowered.compile(); compile_s = time.perf_counter() - t0
@@ -46,7 +46,7 @@ track, f = jb.corner_track(), jb.Formation()
 profile = jb.speed_profile(track, 0.2)
 motion, beta_f0, dt = jb.PathMotion(track, profile), initial_angles(f, None), jnp.asarray(0.05)
 args = (f, motion, beta_f0, dt)
-plain = jax.jit(rollout_steps.__wrapped__, static_argnames=("n_steps", "integrator", "order"))  # XLA_FLAGS alone
+plain = jax.jit(_ik_rollout, static_argnames=("n_steps", "integrator", "order"))  # the scan; XLA_FLAGS alone
 out["rollout_compile_s"], out["rollout_run_s"] = timed(plain.lower(*args, 1070, RK4(), 2), *args)
 fs = jb.stack([jb.Formation(hitch_offset=0.05 + 0.02 * i) for i in range(16)])
 limits = TracedLimits.of(jb.WheelLimits(6.0, 20.0, 50.0), jnp.float64)

@@ -33,7 +33,7 @@ QUICK_COMPILE = {"xla_cpu_use_fusion_emitters": False, "xla_backend_optimization
 LOOP_COMPILE = {"xla_cpu_use_fusion_emitters": False}  # the classic emitters alone: LLVM optimises as usual
 
 
-def _top_level() -> bool:
+def top_level() -> bool:
     """True outside any trace. JAX accepts compiler options only on a top-level jit: a call from inside the
     caller's jit/vmap/grad is inlined into the caller's program, compiled with the caller's options.
     ``trace_state_clean`` is JAX-internal; without it every call takes the plain path."""
@@ -53,7 +53,7 @@ def quick_jit(fun=None, *, options=QUICK_COMPILE, **jit_kwargs):
 
     @functools.wraps(fun)
     def call(*args, **kwargs):
-        return (quick if _top_level() else plain)(*args, **kwargs)
+        return (quick if top_level() else plain)(*args, **kwargs)
 
     call.lower = quick.lower
     call._cache_size = lambda: quick._cache_size() + plain._cache_size()

@@ -53,13 +53,14 @@ def _metrics_one(formation, motion, beta_f0, dt, limits, space, *, n_steps, inte
     return streamed(formation, motion, beta_f0, dt, n_steps, integrator, reduce, init, order=2 if jerk else 1)
 
 
-@partial(jax.jit, static_argnames=("n_steps", "integrator", "jerk", "profile_batched"))
+@partial(jax.jit, static_argnames=("integrator", "jerk", "profile_batched"))
 def _sweep_batch(
     formations, track, profile, beta_f0, dt, limits, space=(None, None), *, n_steps, integrator, jerk, profile_batched
 ):
-    """The compiled batch: limits are traced (:class:`~jaxbeam.limits.TracedLimits`), so a new limit value
-    reuses the compilation; only whether a jerk limit exists is static. ``space``: (corridor, footprint), traced
-    too (a new corridor of the same size or another footprint reuses it)."""
+    """The compiled batch: ``n_steps``, ``dt`` and the limits are traced (:class:`~jaxbeam.limits.TracedLimits`),
+    so a new step count, step or limit value reuses the compilation; only whether a jerk limit exists is static.
+    ``space``: (corridor, footprint), traced too (a new corridor of the same size or another footprint reuses
+    it)."""
 
     def one(formation, profile, beta_f0):
         motion = PathMotion(track, profile)
@@ -150,7 +151,7 @@ def sweep(
     traced = None if limits is None else TracedLimits.of(limits, dtype)
     run = partial(
         _sweep_batch,
-        n_steps=n_steps,
+        n_steps=jnp.asarray(n_steps),
         integrator=resolve(integrator),
         jerk=jerk,
         profile_batched=profile_batched,

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxbeam import _checks, integrators
-from jaxbeam._compile import quick_jit
+from jaxbeam._compile import quick_jit, top_level
 from jaxbeam._numerics import safe_norm
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.formation import Formation
@@ -187,21 +187,30 @@ def _emulator_step(formation, integrator, e: _EmulatedSample, a: Trajectory, b: 
     return integrators.step(integrator, deriv, a.t, e.state, dt, e.rates)
 
 
-def scan_samples(formation, y0, advance, xs, dt, integrator, *, emulator: bool, fold=None, init=None):
+def scan_samples(
+    formation, y0, advance, xs, dt, integrator, *, emulator: bool, fold=None, init=None, n_samples=None, length=None
+):
     """THE loop over samples k = 0 … N (see the module docstring).
 
     Args:
-        y0, advance: the source's carry and ``advance(carry, x) -> (carry, sample)`` for each scanned ``x`` in
-            ``xs``, one per sample. emulator: stream the FK emulator beside the samples (it starts at sample 0
-            and steps from sample k − 1 to k). fold, init: ``fold(acc, sample, emulated_or_None) -> acc``
-            reduces the records, from ``init``, instead of stacking them.
+        y0, advance: the source's carry and ``advance(carry, x) -> (carry, sample)`` for each ``x``: the rows of
+            ``xs`` (a pytree of arrays, one row per sample), or, with ``n_samples``, ``xs(i)`` for sample index i.
+        emulator: stream the FK emulator beside the samples (it starts at sample 0 and steps from sample k − 1
+            to k). fold, init: ``fold(acc, sample, emulated_or_None) -> acc`` reduces the records, from ``init``,
+            instead of stacking them.
+        n_samples, length: a count of samples that may be traced, and (stacking) the static number of rows to
+            store, ≥ ``n_samples``: the loop is then a ``lax.while_loop`` that runs exactly ``n_samples`` steps,
+            so one compiled program serves every count (:func:`rollout_steps`' length buckets, a sweep of any
+            ``n_steps``); rows past ``n_samples`` stay zero. Forward-mode only: reverse-mode differentiation
+            needs the ``lax.scan`` over the rows of ``xs`` (``n_samples`` None).
 
     Returns:
         ``(samples, emulated)`` stacked (``emulated`` None without the emulator), or the folded accumulator.
     """
+    x_at = xs if n_samples is not None else lambda i: jax.tree.map(lambda x: x[i], xs)
     prev, e_init = None, None
     if emulator:  # the previous sample and the emulated state, carried from step to step
-        first = jax.eval_shape(lambda: advance(y0, jax.tree.map(lambda x: x[0], xs))[1])
+        first = jax.eval_shape(lambda: advance(y0, x_at(0))[1])
         prev = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), first)
         e_init = _emulated(formation, State(prev.pose, prev.beta_f, prev.wheel_angles), prev)
 
@@ -221,37 +230,102 @@ def scan_samples(formation, y0, advance, xs, dt, integrator, *, emulator: bool, 
         return (y, prev, e, fold(acc, *record), jnp.asarray(True)), None
 
     carry = (y0, prev, e_init, init, jnp.asarray(False))
-    (_, _, _, acc, _), stacked = jax.lax.scan(body, carry, xs)
-    return acc if fold is not None else stacked
+    if n_samples is None:
+        (_, _, _, acc, _), stacked = jax.lax.scan(body, carry, xs)
+        return acc if fold is not None else stacked
+    rows = None
+    if fold is None:
+        shapes = jax.eval_shape(lambda: body(carry, x_at(0))[1])
+        rows = jax.tree.map(lambda a: jnp.zeros((length, *a.shape), a.dtype), shapes)
+
+    def step(i, state):
+        carry, rows = state
+        carry, record = body(carry, x_at(i))
+        if fold is None:
+            rows = jax.tree.map(lambda r, v: jax.lax.dynamic_update_index_in_dim(r, v, i, 0), rows, record)
+        return carry, rows
+
+    (_, _, _, acc, _), rows = jax.lax.fori_loop(0, n_samples, step, (carry, rows))
+    return acc if fold is not None else rows
 
 
-@quick_jit(static_argnames=("n_steps", "integrator", "order"))
-def rollout_steps(formation, motion, beta_f0, dt, n_steps: int, integrator, order: int = 2) -> Trajectory:
-    """The compiled core of :func:`rollout`, without argument checks (``dt`` may be traced; ``integrator`` an
-    object; ``order`` 1 skips the jerks, NaN). One compilation per (shapes, motion kind, n_steps, integrator,
-    order), shared by every caller (the path table, tracking).
+SHORTEST_BUCKET = 128
 
-    ``beta_f0`` is β_f at the first sample, or, for a motion with ``facing == "backward"``, at the last: the
-    junction angles are then integrated from t = n_steps·dt backwards in time (the direction in which they are
-    stable), the same scan with step −dt, and the samples returned in time order with α(0) = 0.
-    """
+
+def length_bucket(n_samples: int) -> int:
+    """The rows a top-level rollout of ``n_samples`` samples stores: the next power of two ≥ ``n_samples``, at
+    least :data:`SHORTEST_BUCKET`. Every count in a bucket shares one compiled program (a new ``dt`` or
+    ``n_steps`` in a notebook compiles nothing new), for at most twice the memory while it runs."""
+    return max(SHORTEST_BUCKET, 1 << (int(n_samples) - 1).bit_length())
+
+
+def _ik_rollout(formation, motion, beta_f0, dt, n_steps, integrator, order, length=None):
+    """The rollout's loop: a ``lax.scan`` over ``n_steps + 1`` samples (``length`` None, ``n_steps`` static), or
+    the while loop over a traced ``n_steps + 1`` of ``length`` stored rows (see :func:`scan_samples`)."""
     backward = motion.facing == "backward"
     step = -dt if backward else dt
     y0, advance = _ik_source(formation, motion, beta_f0, step, integrator, order)
-    ks = jnp.arange(n_steps + 1, dtype=beta_f0.dtype)
-    traj, _ = scan_samples(formation, y0, advance, -ks[::-1] if backward else ks, step, integrator, emulator=False)
+    dtype = beta_f0.dtype
+    if length is None:
+        ks = jnp.arange(n_steps + 1, dtype=dtype)
+        traj, _ = scan_samples(formation, y0, advance, -ks[::-1] if backward else ks, step, integrator, emulator=False)
+        order_rows = (lambda x: x[::-1]) if backward else None
+    else:  # sample i at k = i, or backwards k = −(n_steps − i): t = k·step runs from n_steps·dt down to 0
+        k_of = (lambda i: jnp.asarray(i - n_steps, dtype)) if backward else (lambda i: jnp.asarray(i, dtype))
+        traj, _ = scan_samples(
+            formation, y0, advance, k_of, step, integrator, emulator=False, n_samples=n_steps + 1, length=length
+        )
+        rows = jnp.clip(n_steps - jnp.arange(length), 0, length - 1)
+        order_rows = (lambda x: x[rows]) if backward else None
     if not backward:
         return traj
-    traj = jax.tree.map(lambda x: x[::-1], traj)  # t = -k·(-dt): samples from the end back to 0, reversed
+    traj = jax.tree.map(order_rows, traj)  # t = -k·(-dt): samples from the end back to 0, reversed
     return dataclasses.replace(traj, wheel_angles=traj.wheel_angles - traj.wheel_angles[0])
+
+
+_bucketed_rollout = quick_jit(_ik_rollout, static_argnames=("integrator", "order", "length"))
+
+
+@quick_jit(static_argnames=("n",))
+def _leading(tree, n: int):
+    """The first ``n`` rows of every leaf with rows (one small program per (bucket, n))."""
+    return jax.tree.map(lambda x: x[:n] if x.ndim else x, tree)
+
+
+def rollout_steps(formation, motion, beta_f0, dt, n_steps: int, integrator, order: int = 2) -> Trajectory:
+    """The compiled core of :func:`rollout`, without argument checks (``dt`` may be traced; ``integrator`` an
+    object; ``order`` 1 skips the jerks, NaN), shared by every caller (the path table, tracking, control).
+
+    Called at top level (concrete arguments) it compiles once per (shapes, motion kind, integrator, order) and
+    :func:`length_bucket` of the sample count: ``n_steps`` and ``dt`` are traced, the loop runs exactly
+    ``n_steps`` steps and the samples are cut to ``n_steps + 1`` (a second small program per count). Inside a
+    caller's trace (``jit``, ``grad``, ``vmap``) it is the ``lax.scan`` over exactly ``n_steps + 1`` samples,
+    differentiable in both modes, inlined into the caller's program.
+
+    ``beta_f0`` is β_f at the first sample, or, for a motion with ``facing == "backward"``, at the last: the
+    junction angles are then integrated from t = n_steps·dt backwards in time (the direction in which they are
+    stable), the same loop with step −dt, and the samples returned in time order with α(0) = 0.
+    """
+    if not top_level():
+        return _ik_rollout(formation, motion, beta_f0, dt, n_steps, integrator, order)
+    length = length_bucket(n_steps + 1)
+    rows = _bucketed_rollout(formation, motion, beta_f0, dt, jnp.asarray(n_steps), integrator, order, length)
+    return rows if length == n_steps + 1 else _leading(rows, n_steps + 1)
+
+
+rollout_steps._cache_size = _bucketed_rollout._cache_size
 
 
 def streamed(formation, motion, beta_f0, dt, n_steps, integrator, fold, init, *, order):
     """The rollout with the emulator streamed beside it, its records folded by ``fold`` (for batch metrics):
-    memory does not grow with ``n_steps``. Not jitted (the caller's batch is)."""
+    memory does not grow with ``n_steps``, which may be traced (the loop runs exactly ``n_steps`` steps, one
+    program for every count). Not jitted (the caller's batch is); not reverse-differentiable."""
     y0, advance = _ik_source(formation, motion, beta_f0, dt, integrator, order)
-    ks = jnp.arange(n_steps + 1, dtype=beta_f0.dtype)
-    return scan_samples(formation, y0, advance, ks, dt, integrator, emulator=True, fold=fold, init=init)
+    dtype = beta_f0.dtype
+    return scan_samples(
+        formation, y0, advance, lambda i: jnp.asarray(i, dtype), dt, integrator, emulator=True, fold=fold,
+        init=init, n_samples=n_steps + 1,
+    )  # fmt: skip
 
 
 def check_horizon(motion: Motion, dt: float, n_steps: int) -> None:
@@ -391,11 +465,27 @@ def simulate(
     return traj
 
 
-@quick_jit(static_argnames=("integrator",))
-def _emulate(formation, traj, integrator):
+def _emulation(formation, traj, n_samples, integrator):
+    """The emulator over the rows of ``traj``: a ``lax.scan`` over all of them (``n_samples`` None), or the while
+    loop over the first ``n_samples`` (traced) of a trajectory padded to its length bucket."""
     dt = traj.t[1] - traj.t[0]
-    _, e = scan_samples(formation, None, lambda y, row: (y, row), traj, dt, integrator, emulator=True)
-    return Emulation(traj.t, e.state.pose, e.state.beta_f, e.state.wheel_angles, e.residual, e.drift, jnp.max(e.drift))
+    rows = traj if n_samples is None else (lambda i: jax.tree.map(lambda x: x[i], traj))
+    length = traj.t.shape[0]
+    _, e = scan_samples(
+        formation, None, lambda y, row: (y, row), rows, dt, integrator, emulator=True, n_samples=n_samples,
+        length=length,
+    )  # fmt: skip
+    drift = e.drift if n_samples is None else jnp.where(jnp.arange(length) < n_samples, e.drift, -jnp.inf)
+    return Emulation(traj.t, e.state.pose, e.state.beta_f, e.state.wheel_angles, e.residual, e.drift, jnp.max(drift))
+
+
+_bucketed_emulation = quick_jit(_emulation, static_argnames=("integrator",))
+
+
+@quick_jit(static_argnames=("length",))
+def _padded(tree, length: int):
+    """Every leaf's rows padded with zeros to ``length`` (one small program per (count, bucket))."""
+    return jax.tree.map(lambda x: jnp.pad(x, [(0, length - x.shape[0])] + [(0, 0)] * (x.ndim - 1)), tree)
 
 
 def emulate(formation: Formation, traj: Trajectory, *, integrator="rk4") -> Emulation:
@@ -416,4 +506,10 @@ def emulate(formation: Formation, traj: Trajectory, *, integrator="rk4") -> Emul
         raise ValueError(f"traj={type(traj).__name__} must be a jaxbeam Trajectory (from jb.rollout/jb.simulate)")
     if traj.t.ndim != 1 or traj.t.shape[0] < 2:
         raise ValueError(f"traj has {traj.t.shape[0] if traj.t.ndim else 0} sample(s); the emulator needs at least 2")
-    return _emulate(formation, traj, resolve(integrator))
+    integrator = resolve(integrator)
+    if not top_level():
+        return _emulation(formation, traj, None, integrator)
+    n, length = traj.t.shape[0], length_bucket(traj.t.shape[0])
+    if length == n:
+        return _bucketed_emulation(formation, traj, jnp.asarray(n), integrator)
+    return _leading(_bucketed_emulation(formation, _padded(traj, length), jnp.asarray(n), integrator), n)

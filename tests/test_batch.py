@@ -48,7 +48,7 @@ def test_sweep_equals_simulate_emulate_assess_per_formation(short_course, batch)
     assert np.all(np.isfinite(np.asarray(m.peak_wheel_jerk)))  # a jerk limit computes jerks
 
 
-def test_three_limit_values_compile_once(short_course, batch):
+def test_three_limit_values_and_two_step_counts_compile_once(short_course, batch):
     track, prof = short_course
     fs, _ = batch
     sizes = []
@@ -56,8 +56,20 @@ def test_three_limit_values_compile_once(short_course, batch):
     for limits in (jb.WheelLimits(8.0, 7.0, 30.0), jb.WheelLimits(7.5, 7.0, 30.0), jb.WheelLimits(9.0, 3.0, 90.0)):
         results.append(np.asarray(jb.sweep(jb.stack(fs), track, prof, dt=0.05, limits=limits).within_limits))
         sizes.append(_sweep_batch._cache_size())
-    assert sizes[0] == sizes[1] == sizes[2]
+    # another dt and step count: traced too, the loop runs exactly that many steps (the last sample's time)
+    n = jb.PathMotion(track, prof).n_steps(0.03)
+    finer = jb.sweep(jb.stack(fs), track, prof, dt=0.03, limits=jb.WheelLimits(9.0, 3.0, 90.0))
+    sizes.append(_sweep_batch._cache_size())
+    assert sizes[0] == sizes[1] == sizes[2] == sizes[3]
     assert [r.tolist() for r in results] == [[True] * 3, [False, False, True], [False] * 3]  # the values were used
+    short = jb.sweep(jb.stack(fs), track, prof, dt=0.03, n_steps=10)  # 0.3 s: still speeding up
+    size = _sweep_batch._cache_size()
+    jb.sweep(jb.stack(fs), track, prof, dt=0.04, n_steps=20)
+    assert _sweep_batch._cache_size() == size
+    rates = [float(jnp.max(jnp.abs(jb.simulate(f, track, prof, dt=0.03, n_steps=10).wheel_rates))) for f in fs]
+    np.testing.assert_allclose(short.peak_wheel_rate, rates, rtol=1e-12)
+    assert np.all(np.asarray(short.peak_wheel_rate) < 0.5 * np.asarray(finer.peak_wheel_rate))
+    assert n > 100
 
 
 def test_sweep_batched_profiles_and_initial_angles():

@@ -8,7 +8,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import jaxbeam as jb
-from jaxbeam.rollout import rollout_steps
+from jaxbeam.rollout import length_bucket, rollout_steps
 
 
 def test_rollout_of_path_motion_is_simulate_bit_for_bit(short_course):
@@ -101,6 +101,29 @@ def test_second_call_does_not_recompile(course, paper_run):
     jb.simulate(jb.Formation(hitch_offset=0.2, half_track=0.1), track, prof, dt=0.01)
     jb.rollout(jb.Formation(wheel_radius=0.04), jb.PathMotion(track, prof), dt=0.01)
     assert rollout_steps._cache_size() == before
+
+
+def test_top_level_rollouts_share_a_program_per_length_bucket_and_equal_the_scan(short_course):
+    """At top level n_steps and dt are traced: counts in one length bucket share a program, the loop runs
+    exactly n_steps steps. Inside jit the rollout is the scan over exactly n_steps + 1 samples; the two agree,
+    forwards and (from the end) backwards."""
+    track, prof = short_course
+    f = jb.Formation(hitch_offset=0.15)
+    assert [length_bucket(k) for k in (1, 128, 129, 1000, 1024, 1025)] == [128, 128, 256, 1024, 1024, 2048]
+    for facing in ("forward", "backward"):
+        motion = jb.PathMotion(track, prof, facing=facing)
+        n = motion.n_steps(0.05)
+        assert length_bucket(n + 1) == length_bucket(motion.n_steps(0.04) + 1)  # the counts below share one
+        before = rollout_steps._cache_size()
+        top = {dt: jb.rollout(f, motion, dt=dt) for dt in (0.05, 0.04)}
+        assert rollout_steps._cache_size() - before <= 1
+        assert top[0.04].t.shape == (motion.n_steps(0.04) + 1,)
+        scanned = jax.jit(lambda ff, m=motion: jb.rollout(ff, m, dt=0.05))(f)  # inside a trace
+        for name in scanned.__dataclass_fields__:
+            np.testing.assert_allclose(getattr(top[0.05], name), getattr(scanned, name), atol=1e-12, err_msg=name)
+    emulated, traced = jb.emulate(f, top[0.04]), jax.jit(lambda tr: jb.emulate(f, tr))(top[0.04])  # the same
+    for name in traced.__dataclass_fields__:
+        np.testing.assert_allclose(getattr(emulated, name), getattr(traced, name), atol=1e-12, err_msg=name)
 
 
 def test_spline_motion_rollout_rolls_without_slip_and_follows_the_motion():
