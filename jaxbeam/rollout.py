@@ -1,4 +1,4 @@
-"""THE rollout: one ``lax.scan`` that follows a beam motion by inverse kinematics and, alongside, emulates it.
+"""THE rollout: one loop that follows a beam motion by inverse kinematics and, alongside, emulates it.
 
 :func:`rollout` moves the beam along any :class:`~jaxbeam.motion.Motion` and integrates the junction angles
 β_f and wheel angles α whose rates the inverse kinematics gives (paper Figs 3–7); :func:`simulate` is its
@@ -16,6 +16,10 @@ runs through :func:`scan_samples`, one loop over samples k = 0 … N (so does th
   interpolant of the wheel rates and accelerations of the two samples (O(dt⁴), like RK4 itself), so an
   emulation streamed beside the rollout equals :func:`emulate` of the stored trajectory;
 * each step's record is stacked, or folded into running reductions (memory independent of N).
+
+The loop is a ``lax.scan`` over exactly the samples inside a caller's trace (differentiable in both modes); at
+top level (:func:`rollout`, :func:`emulate`, :func:`jaxbeam.sweep`) it is a while loop over a traced count, so one
+compiled program serves every ``n_steps`` and ``dt`` of a length bucket (:func:`length_bucket`).
 
 Everything is written for one formation; ``jax.vmap`` it (or use :func:`jaxbeam.sweep`) for batches.
 """
