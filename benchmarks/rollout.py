@@ -7,7 +7,8 @@ in numpy — same integrator (RK4 on β_f), same commanded motion, same process.
 Memory: peak resident memory of ``jaxbeam.sweep`` (IK rollout + FK emulator + metrics, nothing stored per step)
 in fresh subprocesses for several (batch, steps); it must grow with the batch, not with the steps.
 
-First call: ``jb.simulate`` of the paper's scenario in fresh processes (three), compile included.
+First call: ``jb.simulate`` of the paper's scenario in fresh processes (three), compile included, and the next call
+with another ``dt`` (a step count in the same length bucket reuses the rollout's program).
 
 Run: ``python benchmarks/rollout.py [--x64] [--steps 2000] [--memory-full] [--out FILE]``. Prints JSON.
 """
@@ -140,18 +141,22 @@ track = jb.corner_track()
 profile = jb.speed_profile(track)
 t0 = time.perf_counter()
 jax.block_until_ready(jb.simulate(jb.Formation(), track, profile, dt=0.01))
-print(time.perf_counter() - t0)
+t1 = time.perf_counter()
+jax.block_until_ready(jb.simulate(jb.Formation(), track, profile, dt=0.012))  # a new dt: the same length bucket
+print(t1 - t0, time.perf_counter() - t1)
 """
 
 
-def first_simulate(x64: bool) -> float:
-    """The first ``jb.simulate`` of a fresh process (paper course, dt 0.01 s), compile included, imports not;
-    JAX's persistent compilation cache off."""
+def first_simulate(x64: bool) -> tuple[float, float]:
+    """The first ``jb.simulate`` of a fresh process (paper course, dt 0.01 s), compile included, imports not,
+    and then one at dt 0.012 s (another step count in the same length bucket: no new rollout program); JAX's
+    persistent compilation cache off."""
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     out = subprocess.run(
         [sys.executable, "-c", FIRST_SIMULATE, "1" if x64 else "0"], capture_output=True, text=True, check=True, env=env
     )
-    return float(out.stdout.strip().splitlines()[-1])
+    first, new_dt = out.stdout.strip().splitlines()[-1].split()
+    return float(first), float(new_dt)
 
 
 def main(argv=None):
@@ -201,7 +206,9 @@ def main(argv=None):
         )
         row["max_peak_difference"] = float(max(np.max(np.abs(peaks["autodiff"] - peaks[k])) for k in peaks))
         results["throughput"][str(b)] = row
-    results["simulate_first_call_fresh_process_s"] = [first_simulate(args.x64) for _ in range(3)]
+    first_calls = [first_simulate(args.x64) for _ in range(3)]
+    results["simulate_first_call_fresh_process_s"] = [first for first, _ in first_calls]
+    results["simulate_new_dt_after_first_call_s"] = [new_dt for _, new_dt in first_calls]
     if not args.skip_memory:
         configs = [(10_000, 200), (10_000, 2_000), (100_000, 200)]
         if args.memory_full:
