@@ -259,7 +259,8 @@ SHORTEST_BUCKET = 128
 def length_bucket(n_samples: int) -> int:
     """The rows a top-level rollout of ``n_samples`` samples stores: the next power of two ≥ ``n_samples``, at
     least :data:`SHORTEST_BUCKET`. Every count in a bucket shares one compiled program (a new ``dt`` or
-    ``n_steps`` in a notebook compiles nothing new), for at most twice the memory while it runs."""
+    ``n_steps`` in a notebook compiles nothing new); the program stores at most twice the samples, and cutting
+    them to the count copies them once more."""
     return max(SHORTEST_BUCKET, 1 << (int(n_samples) - 1).bit_length())
 
 
