@@ -314,6 +314,7 @@ def rollout_steps(formation, motion, beta_f0, dt, n_steps: int, integrator, orde
     if not top_level():
         return _ik_rollout(formation, motion, beta_f0, dt, n_steps, integrator, order)
     length = length_bucket(n_steps + 1)
+    dt = jnp.asarray(dt, beta_f0.dtype)  # a Python float (weakly typed) and an array share the program
     rows = _bucketed_rollout(formation, motion, beta_f0, dt, jnp.asarray(n_steps), integrator, order, length)
     return rows if length == n_steps + 1 else _leading(rows, n_steps + 1)
 

@@ -8,6 +8,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import jaxbeam as jb
+from jaxbeam.integrators import RK4
 from jaxbeam.rollout import length_bucket, rollout_steps
 
 
@@ -116,7 +117,10 @@ def test_top_level_rollouts_share_a_program_per_length_bucket_and_equal_the_scan
         assert length_bucket(n + 1) == length_bucket(motion.n_steps(0.04) + 1)  # the counts below share one
         before = rollout_steps._cache_size()
         top = {dt: jb.rollout(f, motion, dt=dt) for dt in (0.05, 0.04)}
+        beta_f0 = top[0.05].beta_f[-1 if facing == "backward" else 0]
+        float_dt = rollout_steps(f, motion, beta_f0, 0.05, n, RK4())  # a Python float dt: the same program
         assert rollout_steps._cache_size() - before <= 1
+        np.testing.assert_array_equal(float_dt.wheel_rates, top[0.05].wheel_rates)
         assert top[0.04].t.shape == (motion.n_steps(0.04) + 1,)
         scanned = jax.jit(lambda ff, m=motion: jb.rollout(ff, m, dt=0.05))(f)  # inside a trace
         for name in scanned.__dataclass_fields__:
