@@ -56,8 +56,8 @@ def test_three_limit_values_and_two_step_counts_compile_once(short_course, batch
     for limits in (jb.WheelLimits(8.0, 7.0, 30.0), jb.WheelLimits(7.5, 7.0, 30.0), jb.WheelLimits(9.0, 3.0, 90.0)):
         results.append(np.asarray(jb.sweep(jb.stack(fs), track, prof, dt=0.05, limits=limits).within_limits))
         sizes.append(_sweep_batch._cache_size())
-    # another dt and step count: traced too, the loop runs exactly that many steps (the last sample's time)
-    n = jb.PathMotion(track, prof).n_steps(0.03)
+    # another dt, so another step count: traced too
+    assert jb.PathMotion(track, prof).n_steps(0.03) != jb.PathMotion(track, prof).n_steps(0.05)
     finer = jb.sweep(jb.stack(fs), track, prof, dt=0.03, limits=jb.WheelLimits(9.0, 3.0, 90.0))
     sizes.append(_sweep_batch._cache_size())
     assert sizes[0] == sizes[1] == sizes[2] == sizes[3]
@@ -68,8 +68,7 @@ def test_three_limit_values_and_two_step_counts_compile_once(short_course, batch
     assert _sweep_batch._cache_size() == size
     rates = [float(jnp.max(jnp.abs(jb.simulate(f, track, prof, dt=0.03, n_steps=10).wheel_rates))) for f in fs]
     np.testing.assert_allclose(short.peak_wheel_rate, rates, rtol=1e-12)
-    assert np.all(np.asarray(short.peak_wheel_rate) < 0.5 * np.asarray(finer.peak_wheel_rate))
-    assert n > 100
+    assert np.all(np.asarray(short.peak_wheel_rate) < 0.5 * np.asarray(finer.peak_wheel_rate))  # 10 steps, not all
 
 
 def test_sweep_batched_profiles_and_initial_angles():
