@@ -100,7 +100,8 @@ def path_table(formation, track, *, points: int = 2001, beta_f0=None) -> PathTab
     """
     if int(points) != points or points < 3:
         raise ValueError(f"points={points!r} must be an integer >= 3")
-    length = float(np.asarray(track.s0)[-1] + np.asarray(track.piece_length)[-1])  # concrete even under jit
+    s0 = np.asarray(track.s0)  # concrete even under jit; padded pieces start at +inf
+    length = float(np.max(np.where(np.isfinite(s0), s0 + np.asarray(track.piece_length), 0.0)))
     batched = jnp.ndim(formation.beam_length) == 1
     beta_f0 = initial_angles(formation, beta_f0)
     build = _tables if batched else _table

@@ -10,6 +10,11 @@ Internally the track is a list of *pieces* on each of which κ goes from κ_a to
 on straights and arcs). Heading is integrated in closed form; position by 8-point Gauss–Legendre quadrature
 from tabulated nodes every ≤ 5 cm, accurate to ~1e-13 m.
 
+A built track's arrays are padded to a size bucket (:func:`size_bucket`: pieces to a power of two ≥ 8, nodes to a
+power of two ≥ 64; padded pieces and nodes start at +∞ and are never evaluated), so tracks of similar size have
+the same shapes and share every compiled program that takes them: in a notebook, a new corner radius or straight
+length compiles nothing new. :attr:`Track.n_pieces` and :attr:`Track.piece_starts` give the real pieces.
+
 Default corner course (our choice; the paper's figures give no dimensions): start at the origin heading +x,
 2 m straight, 90° left corner of radius 1 m, 2 m straight, 90° right corner of radius 1 m, 2 m straight, with
 0.4 m transitions.
@@ -46,6 +51,12 @@ __all__ = [
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
 _NODE_SPACING = 0.05
+SHORTEST_PIECES, SHORTEST_NODES = 8, 64  # the smallest size buckets (size_bucket)
+
+
+def size_bucket(n: int, shortest: int) -> int:
+    """The padded size of ``n`` pieces or nodes: the next power of two ≥ ``n``, at least ``shortest``."""
+    return max(shortest, 1 << (int(n) - 1).bit_length())
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,7 +99,9 @@ class Track:
 
     Build one with :func:`make_track` or :func:`corner_track`; it is a pytree of arrays (jit/vmap friendly).
     Its evaluations run through one jitted function (inlined into a caller's trace), so an eager call compiles
-    one program per shape instead of one per operation.
+    one program per shape instead of one per operation. The builders pad P and K to :func:`size_bucket`: a padded
+    piece has ``s0`` = +∞ and length 0, a padded node ``node_s`` = +∞ (evaluations never reach them), so every
+    track with as many pieces and nodes in its bucket shares one compiled program.
     """
 
     s0: jax.Array
@@ -101,12 +114,24 @@ class Track:
 
     @property
     def length(self):
-        """Total arc length in metres."""
-        return self.s0[-1] + self.piece_length[-1]
+        """Total arc length in metres: where the last real piece ends."""
+        return jnp.max(jnp.where(jnp.isfinite(self.s0), self.s0 + self.piece_length, 0.0))
+
+    @property
+    def n_pieces(self) -> int:
+        """The number of real (not padded) pieces, a Python int read from the concrete ``s0``."""
+        return int(np.sum(np.isfinite(np.asarray(self.s0))))
+
+    @property
+    def piece_starts(self) -> np.ndarray:
+        """Arc lengths (n_pieces,) at which the real pieces start, m (numpy, from the concrete ``s0``)."""
+        s0 = np.asarray(self.s0)
+        return s0[np.isfinite(s0)]
 
     def _piece(self, s):
         idx = jnp.searchsorted(self.s0, s, side="right", method="compare_all") - 1  # a few dozen pieces at most
-        idx = jnp.clip(idx, 0, self.s0.shape[0] - 1)
+        last = jnp.sum(jnp.isfinite(self.s0)) - 1  # the padded pieces after it start at +inf
+        idx = jnp.clip(idx, 0, last)
         return idx, _clamp((s - self.s0[idx]) / self.piece_length[idx], 0.0, 1.0)
 
     def curvature(self, s):
@@ -214,7 +239,20 @@ def _assemble(lengths, ka, kb, start) -> Track:
         jnp.zeros((node_s.size, 2)),
     )
     node_xy = start[:2] + np.concatenate([[[0.0, 0.0]], np.cumsum(_cell_integrals(partial, node_s), 0)])
-    return dataclasses.replace(partial, node_xy=jnp.asarray(node_xy))
+    pieces, nodes = size_bucket(s0.size, SHORTEST_PIECES), size_bucket(node_s.size, SHORTEST_NODES)
+
+    def pad(values, size, fill):
+        return jnp.asarray(np.concatenate([values, np.full((size - len(values), *values.shape[1:]), fill)]))
+
+    return Track(
+        pad(s0, pieces, np.inf),
+        pad(lengths, pieces, 0.0),
+        pad(ka, pieces, 0.0),
+        pad(kb, pieces, 0.0),
+        pad(psi0, pieces, 0.0),
+        pad(node_s, nodes, np.inf),
+        pad(node_xy, nodes, 0.0),
+    )
 
 
 def _cell_integrals(track: Track, node_s: np.ndarray) -> np.ndarray:

@@ -58,5 +58,5 @@ def test_profile_and_track_gradients_at_rest_and_joins():
     for t in (0.0, float(prof.knots[1]), float(prof.duration)):
         assert _finite(jax.grad(lambda t: prof.at(t)[1])(t))
         assert _finite(jax.grad(jax.grad(lambda t: prof.at(t)[0]))(t))
-    for s in (0.0, float(track.s0[1]), float(track.length)):
+    for s in (0.0, float(track.piece_starts[1]), float(track.length)):
         assert _finite(jax.grad(lambda s: jnp.sum(track.position(s)) + track.heading(s))(s))

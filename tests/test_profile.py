@@ -31,7 +31,7 @@ def test_speed_and_beam_rate_are_c2_in_time(track):
     # joins: the profile's knots and the times at which M crosses the track's piece joins
     ts = np.linspace(0, float(prof.duration), 20001)
     s_of_t = np.asarray(prof.at(jnp.asarray(ts))[0])
-    joins = list(np.asarray(prof.knots)) + [float(np.interp(s, s_of_t, ts)) for s in np.asarray(track.s0[1:])]
+    joins = list(np.asarray(prof.knots)) + [float(np.interp(s, s_of_t, ts)) for s in track.piece_starts[1:]]
     joins = jnp.asarray(joins)
     h = 1e-4
     for fn in (speed, beam_rate):

@@ -105,9 +105,9 @@ def test_second_call_does_not_recompile(course, paper_run):
 
 
 def test_top_level_rollouts_share_a_program_per_length_bucket_and_equal_the_scan(short_course):
-    """At top level n_steps and dt are traced: counts in one length bucket share a program, the loop runs
-    exactly n_steps steps. Inside jit the rollout is the scan over exactly n_steps + 1 samples; the two agree,
-    forwards and (from the end) backwards."""
+    """At top level n_steps and dt are traced: counts in one length bucket share a program (so does another track
+    in the same size bucket), the loop runs exactly n_steps steps. Inside jit the rollout is the scan over exactly
+    n_steps + 1 samples; the two agree, forwards and (from the end) backwards."""
     track, prof = short_course
     f = jb.Formation(hitch_offset=0.15)
     assert [length_bucket(k) for k in (1, 128, 129, 1000, 1024, 1025)] == [128, 128, 256, 1024, 1024, 2048]
@@ -125,6 +125,12 @@ def test_top_level_rollouts_share_a_program_per_length_bucket_and_equal_the_scan
         scanned = jax.jit(lambda ff, m=motion: jb.rollout(ff, m, dt=0.05))(f)  # inside a trace
         for name in scanned.__dataclass_fields__:
             np.testing.assert_allclose(getattr(top[0.05], name), getattr(scanned, name), atol=1e-12, err_msg=name)
+    other = jb.make_track([jb.Straight(0.45), jb.Corner(0.55, 1.1, 0.3), jb.Straight(0.35)])  # the same size bucket
+    moved = jb.PathMotion(other, jb.speed_profile(other, 0.25, max_accel=0.2))
+    assert length_bucket(moved.n_steps(0.05) + 1) == length_bucket(n + 1)
+    before = rollout_steps._cache_size()
+    jb.rollout(f, moved, dt=0.05)
+    assert rollout_steps._cache_size() == before  # another track in the same buckets: no new rollout program
     emulated, traced = jb.emulate(f, top[0.04]), jax.jit(lambda tr: jb.emulate(f, tr))(top[0.04])  # the same
     for name in traced.__dataclass_fields__:
         np.testing.assert_allclose(getattr(emulated, name), getattr(traced, name), atol=1e-12, err_msg=name)

@@ -1,5 +1,6 @@
 """Tracks: the default course's geometry, positions against an ODE integration of the heading, tangent and
-curvature as derivatives, C2 curvature at every piece join. (Bad segments: test_bad_input.py.)"""
+curvature as derivatives, C2 curvature at every piece join, padding to size buckets that changes no value. (Bad
+segments: test_bad_input.py.)"""
 
 import math
 
@@ -10,6 +11,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import jaxbeam as jb
+from jaxbeam import track as track_module
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +43,7 @@ def test_position_matches_ode_integration_of_heading(track):
 
 
 def test_tangent_and_curvature_are_derivatives(track):
-    s = jnp.concatenate([jnp.linspace(0, track.length, 41), track.s0])
+    s = jnp.concatenate([jnp.linspace(0, track.length, 41), jnp.asarray(track.piece_starts)])
     tangent = jax.vmap(jax.jacfwd(track.position))(s)
     psi = track.heading(s)
     np.testing.assert_allclose(tangent, jnp.stack([jnp.cos(psi), jnp.sin(psi)], -1), atol=1e-10)
@@ -50,7 +52,7 @@ def test_tangent_and_curvature_are_derivatives(track):
 
 def test_curvature_is_c2_at_every_piece_join(track):
     d1 = jax.grad(track.curvature)
-    joins = track.s0[1:]
+    joins = jnp.asarray(track.piece_starts[1:])
     for fn in (track.curvature, d1, jax.grad(d1)):
         g = jax.jit(jax.vmap(fn))
         np.testing.assert_allclose(g(joins - 1e-9), g(joins + 1e-9), atol=1e-6)
@@ -83,7 +85,7 @@ def test_waypoint_track_length_is_the_fillet_length_and_its_corners_are_c2():
     fillet = legs.sum() - sum(2 * radius * math.tan(t / 2) - radius * t for t in turns)
     assert float(thin.length) == pytest.approx(fillet, abs=1e-6)
     track = jb.track_from_waypoints(points, radius=radius)  # C2 ramps of min(0.4, |θ|R/2)
-    joins = np.asarray(track.s0[1:])
+    joins = track.piece_starts[1:]
     eps = 1e-7
     for s in joins:  # κ continuous, and κ' = κ'' = 0 from both sides (the smoothstep's flat ends)
         k = [float(track.curvature(s + d)) for d in (-2 * eps, -eps, eps, 2 * eps)]
@@ -110,7 +112,7 @@ def test_track_fitted_to_samples_reports_its_error_and_is_c2(short_course):
     np.testing.assert_allclose(fit.distance, brute, atol=1e-8)
     assert fit.rms_error == pytest.approx(float(np.sqrt(np.mean(fit.distance**2))))
     np.testing.assert_allclose(fitted.position(0.0), xy[0], atol=1e-12)  # starts at the first sample
-    joins = np.asarray(fitted.s0[1:])
+    joins = fitted.piece_starts[1:]
     np.testing.assert_allclose(jax.vmap(jax.grad(fitted.curvature))(jnp.asarray(joins)), 0.0, atol=1e-6)  # C2 knots
     rng = np.random.default_rng(4)
     noisy, noisy_fit = jb.track_from_samples(xy + rng.normal(0.0, 0.003, xy.shape), smoothing=1e-3)
@@ -132,3 +134,42 @@ def test_path_files_name_what_is_wrong(tmp_path):
             jb.track_from_file(path)
     track, fit = jb.track_from_file(geo)
     assert fit.distance.shape == (4,) and fit.max_error < 1e-3
+
+
+def test_padding_to_size_buckets_changes_no_value_and_shares_programs():
+    """A built track's arrays are padded (here 9 pieces to 16, 185 nodes to 256); the same track unpadded gives
+    the same values and derivatives everywhere, before the start, at every join, at the end and beyond (where it
+    keeps its last heading, here 3π/4); another track of the same bucket evaluates in the same compiled program."""
+    track = jb.corner_track(
+        [jb.Straight(2.0), jb.Corner(1.0, math.pi / 2), jb.Straight(2.0), jb.Corner(1.0, math.pi / 4), jb.Straight(2.0)]
+    )
+    assert track.s0.shape == (16,) and track.node_s.shape == (256,) and track.n_pieces == 9
+    nodes = int(np.sum(np.isfinite(np.asarray(track.node_s))))
+    real = jb.Track(
+        *(a[: track.n_pieces] for a in (track.s0, track.piece_length, track.kappa_a, track.kappa_b, track.psi0)),
+        track.node_s[:nodes],
+        track.node_xy[:nodes],
+    )
+    assert float(real.length) == float(track.length) and nodes == 185
+    s = jnp.concatenate(
+        [
+            jnp.linspace(-0.5, track.length + 0.5, 301),
+            jnp.asarray(track.piece_starts),
+            track.length[None],
+            jnp.array([jnp.inf]),
+        ]
+    )
+    for name in ("position", "heading", "curvature"):
+        padded_fn, real_fn = getattr(track, name), getattr(real, name)
+        np.testing.assert_array_equal(padded_fn(s), real_fn(s), err_msg=name)
+        np.testing.assert_array_equal(
+            jax.vmap(jax.jacfwd(padded_fn))(s), jax.vmap(jax.jacfwd(real_fn))(s), err_msg=name
+        )
+    other = jb.corner_track(
+        [jb.Straight(3.0), jb.Corner(0.8, 1.2), jb.Straight(1.5), jb.Corner(1.2, -0.9), jb.Straight(1.0)]
+    )
+    assert jax.tree.map(jnp.shape, other) == jax.tree.map(jnp.shape, track)
+    before = track_module._evaluate._cache_size()
+    other.position(s)
+    assert track_module._evaluate._cache_size() == before  # one program for both tracks
+    assert [track_module.size_bucket(n, 8) for n in (1, 8, 9, 16, 17)] == [8, 8, 16, 16, 32]
