@@ -64,3 +64,14 @@ def loop_jit(fun=None, **jit_kwargs):
     """:func:`quick_jit` with :data:`LOOP_COMPILE`: for programs that run long enough for LLVM's optimisation to
     pay (the manoeuvre's augmented Lagrangian through the rollout, its IPOPT callbacks)."""
     return quick_jit(fun, options=LOOP_COMPILE, **jit_kwargs)
+
+
+def bucket(n: int, shortest: int, per_octave: int = 1) -> int:
+    """The padded size of ``n`` rows (samples, pieces, formations): the smallest m·2^k ≥ max(n, ``shortest``) with
+    ``per_octave`` ≤ m < 2·``per_octave`` (``per_octave`` a power of two): 1 gives the next power of two (at most
+    2× the rows), 4 the series 4, 5, 6, 7, 8, 10, 12, 14, 16, 20, … (at most 1.25× them). Sizes in one bucket
+    share every compiled program they enter."""
+    n = max(int(n), int(shortest), 1)
+    spare = int(per_octave).bit_length() - 1  # per_octave = 2^spare
+    step = 1 << max(0, n.bit_length() - 1 - spare)
+    return -(-n // step) * step

@@ -17,6 +17,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxbeam import _checks
+from jaxbeam._compile import bucket
 from jaxbeam.formation import Formation
 from jaxbeam.geometry import Corridor, Footprint, check_space
 from jaxbeam.grid import Grid
@@ -31,6 +32,7 @@ from jaxbeam.track import Track
 __all__ = ["SweepMetrics", "sweep"]
 
 SweepMetrics = Metrics  # the per-formation result of a sweep: jaxbeam.metrics.Metrics with (B,) arrays
+SHORTEST_BATCH = 8  # the smallest padded batch of a sweep without chunk_size
 
 
 def _metrics_one(formation, motion, beta_f0, dt, limits, space, *, n_steps, integrator, jerk):
@@ -111,6 +113,9 @@ def sweep(
         jerk: compute the peak wheel jerk (default: when ``limits.max_jerk`` is set).
         devices: devices to shard the batch over (default all ``jax.devices()``).
         chunk_size: evaluate the batch in chunks of this many formations (bounds memory; drives progress).
+            Default: the whole batch at once, padded by repeating its last formation to the next size of the
+            series 8, 10, 12, 14, 16, 20, 24, … (at most 1.25× B), so that every batch size in one step of the
+            series shares one compiled program (a notebook's next grid resolution compiles nothing new).
         progress: optional callable ``progress(done, total)`` called after each chunk.
         corridor: optional walls (:class:`~jaxbeam.geometry.Corridor`): fills ``min_clearance``, the least signed
             distance of any body from any wall over the rollout (m; negative = overlap). footprint: the bodies
@@ -146,7 +151,8 @@ def sweep(
     jerk = bool(limits is not None and limits.max_jerk is not None) if jerk is None else bool(jerk)
     devices = list(jax.devices() if devices is None else devices)
     mesh = Mesh(np.array(devices), ("batch",))
-    chunk = b if chunk_size is None else count("chunk_size", chunk_size)
+    # the whole batch, padded to a bucket (at most 1.25x, at least 8): nearby batch sizes share one program
+    chunk = bucket(b, SHORTEST_BATCH, 4) if chunk_size is None else count("chunk_size", chunk_size)
     chunk = math.ceil(chunk / len(devices)) * len(devices)
     traced = None if limits is None else TracedLimits.of(limits, dtype)
     run = partial(

@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxbeam import _checks, integrators
-from jaxbeam._compile import quick_jit, top_level
+from jaxbeam._compile import bucket, quick_jit, top_level
 from jaxbeam._numerics import safe_norm
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.formation import Formation
@@ -261,7 +261,7 @@ def length_bucket(n_samples: int) -> int:
     least :data:`SHORTEST_BUCKET`. Every count in a bucket shares one compiled program (a new ``dt`` or
     ``n_steps`` in a notebook compiles nothing new); the program stores at most twice the samples, and cutting
     them to the count copies them once more."""
-    return max(SHORTEST_BUCKET, 1 << (int(n_samples) - 1).bit_length())
+    return bucket(n_samples, SHORTEST_BUCKET)
 
 
 def _ik_rollout(formation, motion, beta_f0, dt, n_steps, integrator, order, length=None):

@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam._checks import positive
-from jaxbeam._compile import quick_jit
+from jaxbeam._compile import bucket, quick_jit
 from jaxbeam._pytree import pytree_dataclass
 
 __all__ = [
@@ -56,7 +56,7 @@ SHORTEST_PIECES, SHORTEST_NODES = 8, 64  # the smallest size buckets (size_bucke
 
 def size_bucket(n: int, shortest: int) -> int:
     """The padded size of ``n`` pieces or nodes: the next power of two ≥ ``n``, at least ``shortest``."""
-    return max(shortest, 1 << (int(n) - 1).bit_length())
+    return bucket(n, shortest)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 import jaxbeam as jb
-from jaxbeam.batch import _sweep_batch
+from jaxbeam._compile import bucket
+from jaxbeam.batch import SHORTEST_BATCH, _sweep_batch
 
 LIMITS = jb.WheelLimits(max_rate=7.8, max_accel=6.0, max_jerk=25.0)  # splits the batch below: 1 of 3 fails
 WIDTH, FP = 0.7, jb.Footprint(body_offset=0.02)  # a corridor that one formation of the batch touches
@@ -48,7 +49,7 @@ def test_sweep_equals_simulate_emulate_assess_per_formation(short_course, batch)
     assert np.all(np.isfinite(np.asarray(m.peak_wheel_jerk)))  # a jerk limit computes jerks
 
 
-def test_three_limit_values_and_two_step_counts_compile_once(short_course, batch):
+def test_three_limit_values_two_step_counts_and_two_batch_sizes_compile_once(short_course, batch):
     track, prof = short_course
     fs, _ = batch
     sizes = []
@@ -61,6 +62,11 @@ def test_three_limit_values_and_two_step_counts_compile_once(short_course, batch
     finer = jb.sweep(jb.stack(fs), track, prof, dt=0.03, limits=jb.WheelLimits(9.0, 3.0, 90.0))
     sizes.append(_sweep_batch._cache_size())
     assert sizes[0] == sizes[1] == sizes[2] == sizes[3]
+    # four formations: the same padded batch (8, the series' first size), so the same program; no padded row leaks
+    assert [bucket(b, SHORTEST_BATCH, 4) for b in (1, 3, 8, 9, 11, 17, 1000, 1025)] == [8, 8, 8, 10, 12, 20, 1024, 1280]
+    four = jb.sweep(jb.stack([*fs, fs[1]]), track, prof, dt=0.03, limits=jb.WheelLimits(9.0, 3.0, 90.0))
+    assert _sweep_batch._cache_size() == sizes[3] and four.peak_wheel_rate.shape == (4,)
+    np.testing.assert_array_equal(four.peak_wheel_rate, np.asarray(finer.peak_wheel_rate)[[0, 1, 2, 1]])
     assert [r.tolist() for r in results] == [[True] * 3, [False, False, True], [False] * 3]  # the values were used
     short = jb.sweep(jb.stack(fs), track, prof, dt=0.03, n_steps=10)  # 0.3 s: still speeding up
     size = _sweep_batch._cache_size()
