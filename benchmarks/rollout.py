@@ -7,8 +7,9 @@ in numpy — same integrator (RK4 on β_f), same commanded motion, same process.
 Memory: peak resident memory of ``jaxbeam.sweep`` (IK rollout + FK emulator + metrics, nothing stored per step)
 in fresh subprocesses for several (batch, steps); it must grow with the batch, not with the steps.
 
-First call: ``jb.simulate`` of the paper's scenario in fresh processes (three), compile included, and the next call
-with another ``dt`` (a step count in the same length bucket reuses the rollout's program).
+First calls, in fresh processes (three), compile included: ``jb.simulate`` of the paper's scenario, then the next
+call with another ``dt`` (a step count in the same length bucket reuses the rollout's program), one on another track
+of the same size bucket, and ``jb.sweep`` of 100 formations then of 110 (the same batch bucket).
 
 Run: ``python benchmarks/rollout.py [--x64] [--steps 2000] [--memory-full] [--out FILE]``. Prints JSON.
 """
@@ -133,30 +134,43 @@ def numpy_rollout(formation_np, poses, twists, dt):
 
 
 FIRST_SIMULATE = """
-import sys, time
+import json, sys, time
 import jax
+import numpy as np
 jax.config.update("jax_enable_x64", sys.argv[1] == "1")
 import jaxbeam as jb
 track = jb.corner_track()
 profile = jb.speed_profile(track)
-t0 = time.perf_counter()
-jax.block_until_ready(jb.simulate(jb.Formation(), track, profile, dt=0.01))
-t1 = time.perf_counter()
-jax.block_until_ready(jb.simulate(jb.Formation(), track, profile, dt=0.012))  # a new dt: the same length bucket
-print(t1 - t0, time.perf_counter() - t1)
+out = {}
+def timed(name, fn):
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn())
+    out[name] = time.perf_counter() - t0
+timed("first", lambda: jb.simulate(jb.Formation(), track, profile, dt=0.01).wheel_rates)
+timed("new_dt", lambda: jb.simulate(jb.Formation(), track, profile, dt=0.012).wheel_rates)  # the same length bucket
+# another corner radius and straight length: a track of the same size bucket
+other = jb.corner_track([jb.Straight(2.5), jb.Corner(0.8, np.pi / 2), jb.Straight(2.5), jb.Corner(0.8, -np.pi / 2),
+                         jb.Straight(2.5)])
+timed("new_track", lambda: jb.simulate(jb.Formation(), other, jb.speed_profile(other), dt=0.01).wheel_rates)
+limits = jb.WheelLimits(10.0, 20.0)
+def batch(b):
+    return jb.stack([jb.Formation(hitch_offset=h) for h in np.linspace(0.05, 0.3, b)])
+timed("sweep_first", lambda: jb.sweep(batch(100), track, profile, dt=0.05, limits=limits).peak_wheel_rate)
+timed("sweep_new_batch", lambda: jb.sweep(batch(110), track, profile, dt=0.05, limits=limits).peak_wheel_rate)
+print(json.dumps(out))
 """
 
 
-def first_simulate(x64: bool) -> tuple[float, float]:
-    """The first ``jb.simulate`` of a fresh process (paper course, dt 0.01 s), compile included, imports not,
-    and then one at dt 0.012 s (another step count in the same length bucket: no new rollout program); JAX's
-    persistent compilation cache off."""
+def first_calls(x64: bool) -> dict:
+    """In a fresh process (JAX's persistent compilation cache off), compile included, imports not: the first
+    ``jb.simulate`` (paper course, dt 0.01 s); the next at dt 0.012 s (another step count in the same length bucket:
+    no new rollout program); one on another track of the same size bucket (corner radius 0.8 m, straights 2.5 m);
+    the first ``jb.sweep`` of 100 formations (dt 0.05 s) and then one of 110 (the same batch bucket)."""
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     out = subprocess.run(
         [sys.executable, "-c", FIRST_SIMULATE, "1" if x64 else "0"], capture_output=True, text=True, check=True, env=env
     )
-    first, new_dt = out.stdout.strip().splitlines()[-1].split()
-    return float(first), float(new_dt)
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def main(argv=None):
@@ -206,9 +220,16 @@ def main(argv=None):
         )
         row["max_peak_difference"] = float(max(np.max(np.abs(peaks["autodiff"] - peaks[k])) for k in peaks))
         results["throughput"][str(b)] = row
-    first_calls = [first_simulate(args.x64) for _ in range(3)]
-    results["simulate_first_call_fresh_process_s"] = [first for first, _ in first_calls]
-    results["simulate_new_dt_after_first_call_s"] = [new_dt for _, new_dt in first_calls]
+    calls = [first_calls(args.x64) for _ in range(3)]
+    names = {
+        "first": "simulate_first_call_fresh_process_s",
+        "new_dt": "simulate_new_dt_after_first_call_s",
+        "new_track": "simulate_new_track_after_first_call_s",
+        "sweep_first": "sweep_100_first_call_s",
+        "sweep_new_batch": "sweep_110_after_100_s",
+    }
+    for key, name in names.items():
+        results[name] = [call[key] for call in calls]
     if not args.skip_memory:
         configs = [(10_000, 200), (10_000, 2_000), (100_000, 200)]
         if args.memory_full:
