@@ -115,7 +115,7 @@ class Track:
     @property
     def length(self):
         """Total arc length in metres: where the last real piece ends."""
-        return jnp.max(jnp.where(jnp.isfinite(self.s0), self.s0 + self.piece_length, 0.0))
+        return jnp.max(jnp.where(jnp.isfinite(self.s0), self.s0 + self.piece_length, 0.0), axis=-1)
 
     @property
     def n_pieces(self) -> int:
@@ -130,7 +130,7 @@ class Track:
 
     def _piece(self, s):
         idx = jnp.searchsorted(self.s0, s, side="right", method="compare_all") - 1  # a few dozen pieces at most
-        last = jnp.sum(jnp.isfinite(self.s0)) - 1  # the padded pieces after it start at +inf
+        last = jnp.sum(jnp.isfinite(self.s0), axis=-1) - 1  # the padded pieces after it start at +inf
         idx = jnp.clip(idx, 0, last)
         return idx, _clamp((s - self.s0[idx]) / self.piece_length[idx], 0.0, 1.0)
 
