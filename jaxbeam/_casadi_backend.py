@@ -149,6 +149,7 @@ def _carry_multipliers(old_tau, new_tau, lam_g, lam_x, n_eq, m, wheels):
 
 
 OPTIONS = ("ipopt", "max_iter", "refine", "refine_tol")
+QAMD_SPANS = 300  # from this many spans on, MUMPS orders the KKT matrix by QAMD (see solve)
 
 
 def check_options(options):
@@ -173,6 +174,10 @@ def solve(table, basis, length, limits, c0, d0, options):
         "max_iter": int(options.get("max_iter", 300)),
         "sb": "yes",
         "mu_strategy": "adaptive",
+        # MUMPS's QAMD ordering (dense-row detection: the duration T enters every chain and acceleration row) on
+        # large grids: warm solves at 500 spans 3.1-4.1 s -> 2.3-3.5 s, 350 spans ~8 % faster, the same iterates to
+        # 1e-11; at 200 spans a wash and at 60 AMD's default was faster (measured in alternating pairs)
+        **({"mumps_pivot_order": 6} if basis.breaks.size - 1 >= QAMD_SPANS else {}),
         **dict(options.get("ipopt", {})),
     }
     dense = recheck_basis(basis.breaks)  # refine on the points of the final re-check
