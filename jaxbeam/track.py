@@ -10,10 +10,10 @@ Internally the track is a list of *pieces* on each of which κ goes from κ_a to
 on straights and arcs). Heading is integrated in closed form; position by 8-point Gauss–Legendre quadrature
 from tabulated nodes every ≤ 5 cm, accurate to ~1e-13 m.
 
-A built track's arrays are padded to a size bucket (:func:`size_bucket`: pieces to a power of two ≥ 8, nodes to a
-power of two ≥ 64; padded pieces and nodes start at +∞ and are never evaluated), so tracks of similar size have
-the same shapes and share every compiled program that takes them: in a notebook, a new corner radius or straight
-length compiles nothing new. :attr:`Track.n_pieces` and :attr:`Track.piece_starts` give the real pieces.
+A built track's arrays are padded to a size bucket (:func:`jaxbeam._compile.bucket`: pieces to a power of two ≥ 8,
+nodes to a power of two ≥ 64; padded pieces and nodes start at +∞ and are never evaluated), so tracks of similar
+size have the same shapes and share every compiled program that takes them: in a notebook, a new corner radius or
+straight length compiles nothing new. :attr:`Track.n_pieces` and :attr:`Track.piece_starts` give the real pieces.
 
 Default corner course (our choice; the paper's figures give no dimensions): start at the origin heading +x,
 2 m straight, 90° left corner of radius 1 m, 2 m straight, 90° right corner of radius 1 m, 2 m straight, with
@@ -51,12 +51,7 @@ __all__ = [
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(8)
 _NODE_SPACING = 0.05
-SHORTEST_PIECES, SHORTEST_NODES = 8, 64  # the smallest size buckets (size_bucket)
-
-
-def size_bucket(n: int, shortest: int) -> int:
-    """The padded size of ``n`` pieces or nodes: the next power of two ≥ ``n``, at least ``shortest``."""
-    return bucket(n, shortest)
+SHORTEST_PIECES, SHORTEST_NODES = 8, 64  # the smallest padded sizes (jaxbeam._compile.bucket: powers of two)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,7 +94,7 @@ class Track:
 
     Build one with :func:`make_track` or :func:`corner_track`; it is a pytree of arrays (jit/vmap friendly).
     Its evaluations run through one jitted function (inlined into a caller's trace), so an eager call compiles
-    one program per shape instead of one per operation. The builders pad P and K to :func:`size_bucket`: a padded
+    one program per shape instead of one per operation. The builders pad P and K to powers of two (≥ 8, ≥ 64): a padded
     piece has ``s0`` = +∞ and length 0, a padded node ``node_s`` = +∞ (evaluations never reach them), so every
     track with as many pieces and nodes in its bucket shares one compiled program.
     """
@@ -239,7 +234,7 @@ def _assemble(lengths, ka, kb, start) -> Track:
         jnp.zeros((node_s.size, 2)),
     )
     node_xy = start[:2] + np.concatenate([[[0.0, 0.0]], np.cumsum(_cell_integrals(partial, node_s), 0)])
-    pieces, nodes = size_bucket(s0.size, SHORTEST_PIECES), size_bucket(node_s.size, SHORTEST_NODES)
+    pieces, nodes = bucket(s0.size, SHORTEST_PIECES), bucket(node_s.size, SHORTEST_NODES)
 
     def pad(values, size, fill):
         return jnp.asarray(np.concatenate([values, np.full((size - len(values), *values.shape[1:]), fill)]))

@@ -12,6 +12,7 @@ from scipy.integrate import solve_ivp
 
 import jaxbeam as jb
 from jaxbeam import track as track_module
+from jaxbeam._compile import bucket
 
 
 @pytest.fixture(scope="module")
@@ -172,4 +173,4 @@ def test_padding_to_size_buckets_changes_no_value_and_shares_programs():
     before = track_module._evaluate._cache_size()
     other.position(s)
     assert track_module._evaluate._cache_size() == before  # one program for both tracks
-    assert [track_module.size_bucket(n, 8) for n in (1, 8, 9, 16, 17)] == [8, 8, 16, 16, 32]
+    assert [bucket(n, track_module.SHORTEST_PIECES) for n in (1, 8, 9, 16, 17)] == [8, 8, 16, 16, 32]
