@@ -100,8 +100,8 @@ def path_table(formation, track, *, points: int = 2001, beta_f0=None) -> PathTab
     """
     if int(points) != points or points < 3:
         raise ValueError(f"points={points!r} must be an integer >= 3")
-    s0 = np.asarray(track.s0)  # concrete even under jit; padded pieces start at +inf
-    length = float(np.max(np.where(np.isfinite(s0), s0 + np.asarray(track.piece_length), 0.0)))
+    last = track.n_pieces - 1  # concrete even under jit: where the last real piece ends
+    length = float(track.piece_starts[last] + np.asarray(track.piece_length)[last])
     batched = jnp.ndim(formation.beam_length) == 1
     beta_f0 = initial_angles(formation, beta_f0)
     build = _tables if batched else _table

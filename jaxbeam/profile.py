@@ -85,10 +85,10 @@ def _cruise(v, length):
 
 def _intervals(track: Track, curved: bool):
     """Runs of straight / curved pieces as (is_curve, s_start, s_end)."""
-    real = np.isfinite(np.asarray(track.s0))  # the padded pieces start at +inf
-    s0 = np.asarray(track.s0)[real]
-    ln = np.asarray(track.piece_length)[real]
-    kind = (np.abs(np.asarray(track.kappa_a)[real]) + np.abs(np.asarray(track.kappa_b)[real]) > 0) & curved
+    real = track.n_pieces  # the padded pieces after them are not part of the track
+    s0 = track.piece_starts
+    ln = np.asarray(track.piece_length)[:real]
+    kind = (np.abs(np.asarray(track.kappa_a)[:real]) + np.abs(np.asarray(track.kappa_b)[:real]) > 0) & curved
     runs = []
     for a, b, c in zip(s0, s0 + ln, kind, strict=True):
         if runs and runs[-1][0] == c:

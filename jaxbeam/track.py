@@ -114,14 +114,14 @@ class Track:
 
     @property
     def n_pieces(self) -> int:
-        """The number of real (not padded) pieces, a Python int read from the concrete ``s0``."""
+        """The number of real (not padded) pieces, a Python int read from the concrete ``s0``: they come first,
+        and the padded ones after them start at +inf."""
         return int(np.sum(np.isfinite(np.asarray(self.s0))))
 
     @property
     def piece_starts(self) -> np.ndarray:
         """Arc lengths (n_pieces,) at which the real pieces start, m (numpy, from the concrete ``s0``)."""
-        s0 = np.asarray(self.s0)
-        return s0[np.isfinite(s0)]
+        return np.asarray(self.s0)[: self.n_pieces]
 
     def _piece(self, s):
         idx = jnp.searchsorted(self.s0, s, side="right", method="compare_all") - 1  # a few dozen pieces at most
