@@ -6,17 +6,21 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxbeam._compile import device_array
+
 
 def as_float(name: str, x) -> jax.Array:
     """``x`` as a real floating array; integers become the default float. Raises ValueError otherwise."""
     try:
-        arr = x if isinstance(x, jax.Array) else jnp.asarray(np.asarray(x) if not hasattr(x, "dtype") else x)
+        arr = x if isinstance(x, jax.Array) else np.asarray(x)
     except (TypeError, ValueError) as err:
         raise ValueError(f"{name}={x!r} is not an array of numbers") from err
+    if arr.dtype.kind in "OSUVMm":  # objects, strings, dates: JAX has no such arrays
+        raise ValueError(f"{name}={x!r} is not an array of numbers")
     if jnp.issubdtype(arr.dtype, jnp.floating):
-        return arr
+        return device_array(arr)
     if jnp.issubdtype(arr.dtype, jnp.integer) or arr.dtype == jnp.bool_:
-        return arr.astype(jnp.result_type(float))
+        return device_array(arr, jnp.result_type(float))
     raise ValueError(f"{name} has dtype {arr.dtype}; give real numbers (float32 or float64)")
 
 

@@ -27,10 +27,26 @@ from __future__ import annotations
 import functools
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 from jax._src import core as _jax_core
 
 QUICK_COMPILE = {"xla_cpu_use_fusion_emitters": False, "xla_backend_optimization_level": 0}
 LOOP_COMPILE = {"xla_cpu_use_fusion_emitters": False}  # the classic emitters alone: LLVM optimises as usual
+
+
+def device_array(x, dtype=None) -> jax.Array:
+    """``jnp.asarray(x, dtype)`` without a compiled program when ``x`` is a concrete NumPy or Python value.
+
+    JAX 0.10's ``jnp.asarray`` lifts a NumPy array or a Python number by an eager ``stage`` primitive (or a
+    ``convert_element_type`` when ``dtype`` is given): one small XLA program per shape and dtype, 10–60 ms each on
+    a 2-core CPU, lowered again in every process even when the persistent cache holds it. ``jax.device_put``
+    transfers the same value with the same dtype and weak type (canonicalised as ``jnp.asarray`` does: float64
+    becomes float32 without x64). Arrays, tracers and anything else (lists of arrays) go to ``jnp.asarray``.
+    """
+    if isinstance(x, np.ndarray | np.generic | int | float | bool):
+        return jax.device_put(x if dtype is None else np.asarray(x, dtype))
+    return jnp.asarray(x, dtype)
 
 
 def top_level() -> bool:

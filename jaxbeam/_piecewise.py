@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbeam._compile import bucket, quick_jit
+from jaxbeam._compile import bucket, device_array, quick_jit
 
 SHORTEST_PIECES = 8  # the smallest padded piece count (jaxbeam._compile.bucket: powers of two)
 
@@ -68,7 +68,7 @@ def padded(knots, *per_piece):
         xp = jnp if isinstance(x, jax.core.Tracer) else np
         x = xp.asarray(x)
         tail = xp.repeat(xp.take(x, xp.asarray([-1]), axis=axis), extra, axis=axis)
-        return jnp.asarray(xp.concatenate([x, tail], axis=axis))
+        return device_array(xp.concatenate([x, tail], axis=axis))
 
     return tuple(repeat_last(x) for x in (knots, *per_piece))
 

@@ -17,7 +17,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxbeam import _checks
-from jaxbeam._compile import bucket
+from jaxbeam._compile import bucket, device_array
 from jaxbeam.formation import Formation
 from jaxbeam.geometry import Corridor, Footprint, check_space
 from jaxbeam.grid import Grid
@@ -76,6 +76,11 @@ def _sweep_batch(
 def _shard(tree, mesh):
     sharding = NamedSharding(mesh, PartitionSpec("batch"))
     return jax.tree.map(lambda x: jax.device_put(x, sharding), tree)
+
+
+def _rows(x, take):
+    """Rows ``take`` of a concrete array, gathered by NumPy (a JAX gather compiles a program per shape)."""
+    return device_array(np.asarray(x)[take])
 
 
 def sweep(
@@ -143,9 +148,9 @@ def sweep(
     n_steps = PathMotion(track, profile).n_steps(dt) if n_steps is None else count("n_steps", n_steps)
     profile = profile.padded()  # its pieces to their bucket: profiles of similar size share the program
     dtype = formations.beam_length.dtype
-    beta_f0 = jnp.zeros((n,), dtype) if beta_f0 is None else _checks.as_float("beta_f0", beta_f0)
+    beta_f0 = np.zeros((n,), dtype) if beta_f0 is None else _checks.as_float("beta_f0", beta_f0)
     if beta_f0.shape == (n,):
-        beta_f0 = jnp.broadcast_to(beta_f0, (b, n))
+        beta_f0 = np.broadcast_to(np.asarray(beta_f0), (b, n))
     if beta_f0.shape != (b, n):
         raise ValueError(f"beta_f0 has shape {beta_f0.shape}; expected ({n},) or ({b}, {n})")
     check_space(corridor, footprint)
@@ -159,7 +164,7 @@ def sweep(
     traced = None if limits is None else TracedLimits.of(limits, dtype)
     run = partial(
         _sweep_batch,
-        n_steps=jnp.asarray(n_steps),
+        n_steps=device_array(n_steps),
         integrator=resolve(integrator),
         jerk=jerk,
         profile_batched=profile_batched,
@@ -168,13 +173,14 @@ def sweep(
     for start in range(0, b, chunk):
         stop = min(start + chunk, b)
         take = np.arange(start, start + chunk).clip(max=b - 1)  # pad the last chunk by repeating its end
-        part = jax.tree.map(lambda x, take=take: x[take], (formations, beta_f0))
-        prof = jax.tree.map(lambda x, take=take: x[take], profile) if profile_batched else profile
+        rows = partial(_rows, take=take)
+        part = jax.tree.map(rows, (formations, beta_f0))
+        prof = jax.tree.map(rows, profile) if profile_batched else profile
         if len(devices) > 1:
             part = _shard(part, mesh)
             prof = _shard(prof, mesh) if profile_batched else prof
-        out = run(part[0], track, prof, part[1], jnp.asarray(dt, dtype), traced, space)
+        out = run(part[0], track, prof, part[1], device_array(dt, dtype), traced, space)
         outputs.append(jax.tree.map(lambda x, m=stop - start: np.asarray(x)[:m], out))
         if progress is not None:
             progress(stop, b)
-    return jax.tree.map(lambda *xs: jnp.asarray(np.concatenate(xs)), *outputs)
+    return jax.tree.map(lambda *xs: device_array(np.concatenate(xs)), *outputs)

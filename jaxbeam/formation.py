@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxbeam._compile import device_array
 from jaxbeam._pytree import pytree_dataclass
 
 __all__ = ["Formation", "stack"]
@@ -52,8 +53,8 @@ def _as_float_array(name: str, value):
     if isinstance(value, jax.Array) and jnp.issubdtype(value.dtype, jnp.floating):
         return value
     if np.issubdtype(arr.dtype, np.floating):
-        return jnp.asarray(arr)
-    return jnp.asarray(arr, dtype=jnp.result_type(float))
+        return device_array(arr)
+    return device_array(arr, jnp.result_type(float))
 
 
 def _validate(f: Formation) -> None:
@@ -133,8 +134,9 @@ class Formation:
             value = getattr(self, name)
             converted[name] = jnp.asarray(value) if traced else _as_float_array(name, value)
         if self.attach is None:
-            half = converted["beam_length"] / 2
-            converted["attach"] = jnp.stack([half, -half], axis=-1)
+            xp = jnp if traced else np  # concrete: no program compiled per shape (jaxbeam._compile.device_array)
+            half = xp.asarray(converted["beam_length"]) / 2
+            converted["attach"] = device_array(xp.stack([half, -half], axis=-1))
         else:
             converted["attach"] = jnp.asarray(self.attach) if traced else _as_float_array("attach", self.attach)
         for name, value in converted.items():

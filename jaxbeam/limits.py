@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam._checks import describe, positive
+from jaxbeam._compile import device_array
 
 __all__ = ["LimitExcess", "LimitReport", "LimitWarning", "TracedLimits", "WheelLimits", "limit_report"]
 
@@ -109,7 +110,7 @@ class TracedLimits(NamedTuple):
         dtype = jnp.result_type(float) if dtype is None else dtype
 
         def array(x):
-            return None if x is None else jnp.asarray(x, dtype)
+            return None if x is None else device_array(x, dtype)
 
         return cls(*(array(getattr(limits, f.name)) for f in dataclasses.fields(limits)))
 

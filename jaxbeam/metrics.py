@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxbeam._compile import device_array, quick_jit
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.formation import Formation
 from jaxbeam.geometry import Corridor, Footprint, check_space, sample_clearance
@@ -221,6 +222,24 @@ def _time(x) -> float | None:
     return None if math.isinf(x) else x
 
 
+@quick_jit
+def _reduced(formation, traj, emulation, limits, beta_bound, speed_tol, corridor, footprint) -> Metrics:
+    """:func:`assess`'s metrics as one program (eagerly, each of their ~30 operations compiled one of its own)."""
+    per_sample = jax.vmap(
+        lambda row, emu: sample_metrics(
+            formation,
+            row,
+            emu,
+            limits=limits,
+            beta_bound=beta_bound,
+            speed_tol=speed_tol,
+            corridor=corridor,
+            footprint=footprint,
+        )
+    )(traj, emulation)
+    return reduce(per_sample)
+
+
 def assess(
     formation: Formation,
     traj,
@@ -248,19 +267,8 @@ def assess(
     check_space(corridor, footprint)
     traced = None if limits is None else TracedLimits.of(limits, traj.t.dtype)
     emulation = None if emulation is None else _Emulated(emulation.residual, emulation.drift)
-    per_sample = jax.vmap(
-        lambda row, emu: sample_metrics(
-            formation,
-            row,
-            emu,
-            limits=traced,
-            beta_bound=beta_bound,
-            speed_tol=speed_tol,
-            corridor=corridor,
-            footprint=footprint,
-        )
-    )(traj, emulation)
-    m = reduce(per_sample)
+    bounds = tuple(device_array(x, traj.t.dtype) for x in (beta_bound, speed_tol))
+    m = _reduced(formation, traj, emulation, traced, *bounds, corridor, footprint)
     return Assessment(
         reversing=bool(np.isfinite(m.first_reverse_time)),
         first_reverse_time=_time(m.first_reverse_time),

@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam import _checks, _piecewise, _spline
+from jaxbeam._compile import device_array
 from jaxbeam._numerics import safe_norm
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.profile import Profile
@@ -58,7 +59,7 @@ class Motion:
         """The pose (…, 3) and its first ``order`` time derivatives at times ``t`` (any shape): ``(pose, twist,
         acceleration, jerk)`` for ``order`` 3. Above the twist by forward-mode AD of :meth:`pose_twist` (one
         nested JVP gives them all)."""
-        t = jnp.asarray(t, jnp.result_type(t, float))
+        t = device_array(t, jnp.result_type(t, float))
 
         def up_to(order, t):
             if order == 1:
@@ -190,7 +191,7 @@ class SplineMotion(Motion):
                 f"(degree={degree}): one (x_M, y_M, φ) control pose per row"
             )
         spans = controls.shape[0] - degree
-        matrix = jnp.asarray(_spline.piece_matrix(spans, degree), controls.dtype)
+        matrix = device_array(_spline.piece_matrix(spans, degree), controls.dtype)
         coeffs = jnp.einsum("kdm,mc->kdc", matrix, controls)
         knots = jnp.linspace(0.0, 1.0, spans + 1, dtype=controls.dtype) * duration
         return cls(knots, coeffs, _piece_distances(knots, coeffs), degree)

@@ -37,7 +37,7 @@ from matplotlib.patches import Polygon
 from PIL import Image
 
 from jaxbeam import dh, geometry
-from jaxbeam._compile import quick_jit
+from jaxbeam._compile import device_array, quick_jit
 from jaxbeam._io import atomic_path, commit, temporary_beside
 
 __all__ = [
@@ -160,7 +160,7 @@ def _robot_frames(formation, pose, beta_f):
     H_i = M + attach_i·e_φ and A_i = H_i − l3·e_i, read off T_0-Hi and T_0-Ai of the DH chain (eqs 1–4), in
     one compiled call per shape.
     """
-    return tuple(np.asarray(a) for a in _frames(formation, jnp.asarray(pose), jnp.asarray(beta_f)))
+    return tuple(np.asarray(a) for a in _frames(formation, device_array(pose), device_array(beta_f)))
 
 
 def _rectangle(centre, e, length, width):

@@ -20,6 +20,7 @@ import numpy as np
 
 from jaxbeam import _piecewise
 from jaxbeam._checks import positive
+from jaxbeam._compile import device_array
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.track import Track
 
@@ -157,4 +158,4 @@ def speed_profile(
             s_at += piece[1]
     durations = np.array([p[0] for p in pieces])
     knots = np.concatenate([[0.0], np.cumsum(durations)])
-    return Profile(jnp.asarray(knots), jnp.asarray(np.stack([p[1] for p in pieces])))
+    return Profile(device_array(knots), device_array(np.stack([p[1] for p in pieces])))

@@ -32,9 +32,10 @@ import warnings
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxbeam import _checks, integrators
-from jaxbeam._compile import bucket, quick_jit, top_level
+from jaxbeam._compile import bucket, device_array, quick_jit, top_level
 from jaxbeam._numerics import safe_norm
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.formation import Formation
@@ -317,8 +318,8 @@ def rollout_steps(formation, motion, beta_f0, dt, n_steps: int, integrator, orde
         return _ik_rollout(formation, motion, beta_f0, dt, n_steps, integrator, order)
     motion = motion.padded()  # the pieces to their bucket: profiles of similar size share the program
     length = length_bucket(n_steps + 1)
-    dt = jnp.asarray(dt, beta_f0.dtype)  # a Python float (weakly typed) and an array share the program
-    rows = _bucketed_rollout(formation, motion, beta_f0, dt, jnp.asarray(n_steps), integrator, order, length)
+    dt = device_array(dt, beta_f0.dtype)  # a Python float (weakly typed) and an array share the program
+    rows = _bucketed_rollout(formation, motion, beta_f0, dt, device_array(n_steps), integrator, order, length)
     return rows if length == n_steps + 1 else _leading(rows, n_steps + 1)
 
 
@@ -364,8 +365,8 @@ def initial_angles(formation: Formation, beta_f0, motion: Motion | None = None):
                 "(beta_f = pi) backwards; drop beta_f0, and to run a real formation from another start use "
                 "jb.control.closed_loop (initial offsets in jb.control.Disturbance)"
             )
-        return jnp.full((n,), jnp.pi, dtype)
-    return jnp.zeros((n,), dtype) if beta_f0 is None else _checks.shapes(beta_f0=(beta_f0, (n,)))[0]
+        return device_array(np.full((n,), np.pi, dtype))
+    return device_array(np.zeros((n,), dtype)) if beta_f0 is None else _checks.shapes(beta_f0=(beta_f0, (n,)))[0]
 
 
 def rollout(
@@ -419,7 +420,7 @@ def rollout(
     beta_f0 = initial_angles(formation, beta_f0, motion)
     if limits is not None and not isinstance(limits, WheelLimits):
         raise ValueError(f"limits={_checks.describe(limits)} must be a jaxbeam.WheelLimits or None")
-    traj = rollout_steps(formation, motion, beta_f0, jnp.asarray(dt, beta_f0.dtype), n_steps, integrator)
+    traj = rollout_steps(formation, motion, beta_f0, device_array(dt, beta_f0.dtype), n_steps, integrator)
     if limits is not None:
         _warn_limits(formation, traj, limits, stacklevel=3)
     return traj
@@ -520,5 +521,5 @@ def emulate(formation: Formation, traj: Trajectory, *, integrator="rk4") -> Emul
         return _emulation(formation, traj, None, integrator)
     n, length = traj.t.shape[0], length_bucket(traj.t.shape[0])
     if length == n:
-        return _bucketed_emulation(formation, traj, jnp.asarray(n), integrator)
-    return _leading(_bucketed_emulation(formation, _padded(traj, length), jnp.asarray(n), integrator), n)
+        return _bucketed_emulation(formation, traj, device_array(n), integrator)
+    return _leading(_bucketed_emulation(formation, _padded(traj, length), device_array(n), integrator), n)

@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam._checks import positive
-from jaxbeam._compile import bucket, quick_jit
+from jaxbeam._compile import bucket, device_array, quick_jit
 from jaxbeam._pytree import pytree_dataclass
 
 __all__ = [
@@ -110,7 +110,9 @@ class Track:
     @property
     def length(self):
         """Total arc length in metres: where the last real piece ends."""
-        return jnp.max(jnp.where(jnp.isfinite(self.s0), self.s0 + self.piece_length, 0.0), axis=-1)
+        xp = jnp if isinstance(self.s0, jax.core.Tracer) else np  # concrete: no program (_compile.device_array)
+        s0, length = xp.asarray(self.s0), xp.asarray(self.piece_length)
+        return device_array(xp.max(xp.where(xp.isfinite(s0), s0 + length, 0.0), axis=-1))
 
     @property
     def n_pieces(self) -> int:
@@ -131,7 +133,7 @@ class Track:
 
     def curvature(self, s):
         """κ(s) in 1/m, vectorised over ``s`` (clipped to [0, length])."""
-        return _evaluate(self, jnp.asarray(s), "curvature")
+        return _evaluate(self, device_array(s), "curvature")
 
     def _curvature(self, s):
         idx, u = self._piece(s)
@@ -139,7 +141,7 @@ class Track:
 
     def heading(self, s):
         """Path heading ψ(s) in rad (= the beam angle φ when M moves along the beam axis)."""
-        return _evaluate(self, jnp.asarray(s), "heading")
+        return _evaluate(self, device_array(s), "heading")
 
     def _heading(self, s):
         idx, u = self._piece(s)
@@ -148,7 +150,7 @@ class Track:
 
     def position(self, s):
         """Position of M, shape (..., 2), metres."""
-        return _evaluate(self, jnp.asarray(s), "position")
+        return _evaluate(self, device_array(s), "position")
 
     def _position(self, s):
         s = _clamp(s, 0.0, self.length)
@@ -162,7 +164,7 @@ class Track:
 
     def at(self, s):
         """``(xy (..., 2), heading (...), curvature (...))`` at arc length ``s`` (any shape), vectorised."""
-        return _evaluate(self, jnp.asarray(s), "at")
+        return _evaluate(self, device_array(s), "at")
 
     def _at(self, s):
         return self._position(s), self._heading(s), self._curvature(s)
@@ -224,20 +226,12 @@ def _assemble(lengths, ka, kb, start) -> Track:
     psi0 = start[2] + np.concatenate([[0.0], np.cumsum(lengths * (ka + kb) / 2)[:-1]])
     total = float(np.sum(lengths))
     node_s = np.linspace(0.0, total, int(np.ceil(total / _NODE_SPACING)) + 1)
-    partial = Track(
-        jnp.asarray(s0),
-        jnp.asarray(lengths),
-        jnp.asarray(ka),
-        jnp.asarray(kb),
-        jnp.asarray(psi0),
-        jnp.asarray(node_s),
-        jnp.zeros((node_s.size, 2)),
-    )
+    partial = Track(*(device_array(v) for v in (s0, lengths, ka, kb, psi0, node_s, np.zeros((node_s.size, 2)))))
     node_xy = start[:2] + np.concatenate([[[0.0, 0.0]], np.cumsum(_cell_integrals(partial, node_s), 0)])
     pieces, nodes = bucket(s0.size, SHORTEST_PIECES), bucket(node_s.size, SHORTEST_NODES)
 
     def pad(values, size, fill):
-        return jnp.asarray(np.concatenate([values, np.full((size - len(values), *values.shape[1:]), fill)]))
+        return device_array(np.concatenate([values, np.full((size - len(values), *values.shape[1:]), fill)]))
 
     return Track(
         pad(s0, pieces, np.inf),
@@ -254,7 +248,7 @@ def _cell_integrals(track: Track, node_s: np.ndarray) -> np.ndarray:
     a, b = node_s[:-1], node_s[1:]
     half = (b - a) / 2
     nodes = a[:, None] + half[:, None] * (1.0 + _GL_X)
-    psi = np.asarray(track.heading(jnp.asarray(nodes)))
+    psi = np.asarray(track.heading(nodes))
     w = _GL_W * half[:, None]
     return np.stack([np.sum(w * np.cos(psi), -1), np.sum(w * np.sin(psi), -1)], -1)
 

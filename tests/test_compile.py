@@ -1,0 +1,69 @@
+"""jaxbeam._compile: concrete values reach the device without a program of their own."""
+
+import json
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxbeam._compile import device_array
+
+VALUES = [np.arange(3.0), np.arange(3), np.float32([1, 2]), 1.0, 2, True, np.float64(1.5), np.zeros((2, 2), bool)]
+
+
+@pytest.mark.parametrize("dtype", [None, float, np.float32, np.int32])
+@pytest.mark.parametrize("value", VALUES, ids=lambda v: type(v).__name__ + str(np.shape(v)))
+def test_device_array_is_jnp_asarray(value, dtype):
+    want, got = jnp.asarray(value, dtype), device_array(value, dtype)
+    assert isinstance(got, jax.Array)
+    assert (got.dtype, got.weak_type, got.shape) == (want.dtype, want.weak_type, want.shape)
+    np.testing.assert_array_equal(got, want)
+
+
+def test_device_array_passes_arrays_and_tracers_to_jnp_asarray():
+    x = jnp.arange(3.0)
+    assert device_array(x) is x
+    assert jax.jit(lambda t: device_array(t, jnp.float32))(x).dtype == jnp.float32
+
+
+# Every program a fresh process compiles (lowers: the persistent cache still lowers) while it builds the paper's
+# scenario, runs and emulates it and assesses it against limits. Eager jax.numpy on concrete values would add one
+# program per operation and shape (stage, convert_element_type, stack, true_divide, reduce_max, ...).
+_SCENARIO = """
+import json, logging, re, jax
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_log_compiles", True)
+names = []
+class Names(logging.Handler):
+    def emit(self, record):
+        found = re.match(r"Finished jaxpr to MLIR module conversion jit\\((\\w+)\\)", record.getMessage())
+        if found:
+            names.append(found.group(1))
+logger = logging.getLogger("jax._src.dispatch")
+logger.addHandler(Names())
+logger.propagate = False
+import jaxbeam as jb
+f, batch = jb.Formation(), jb.Formation(beam_length=[1.0, 1.2], half_track=[0.09] * 2, hitch_offset=[0.1] * 2,
+                                        wheel_radius=[0.05] * 2)
+track = jb.corner_track()
+other = jb.make_track([jb.Straight(1.0), jb.Corner(0.8, 1.0, 0.3)])
+profile = jb.speed_profile(track, peak_speed=0.2)
+lengths = float(track.length), float(other.length)
+traj = jb.simulate(f, track, profile, dt=0.01)
+emulation = jb.emulate(f, traj)
+limits = jb.WheelLimits(max_rate=8.0, max_accel=4.0)
+report = jb.assess(f, traj, emulation, limits=limits)
+print(json.dumps(names))
+"""
+OWN = {"_evaluate", "_ik_rollout", "_leading", "_emulation", "_padded", "_reduced", "_table", "_peaks"}
+
+
+def test_building_running_and_assessing_a_scenario_compiles_only_jaxbeams_programs():
+    out = subprocess.run([sys.executable, "-c", _SCENARIO], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    names = json.loads(out.stdout.strip().splitlines()[-1])
+    assert "_ik_rollout" in names and "_reduced" in names  # the log was read: the rollout and assess's metrics
+    assert set(names) <= OWN, f"eager programs: {sorted(set(names) - OWN)}"
