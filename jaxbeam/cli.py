@@ -16,9 +16,11 @@ JSON (``float()`` reads both back). Every output file is written to a temporary 
 from __future__ import annotations
 
 import argparse
+import atexit
 import dataclasses
 import json
 import math
+import os
 import re
 import sys
 import time
@@ -26,7 +28,7 @@ import warnings
 
 import numpy as np
 
-__all__ = ["main"]
+__all__ = ["main", "run"]
 
 
 def _progress(done: int, total: int, width: int = 30) -> None:
@@ -176,7 +178,7 @@ def _limits(sc, command: str, required: bool):
 
 
 def cmd_simulate(args) -> int:
-    import jax.numpy as jnp
+    import jax
 
     import jaxbeam as jb
     from jaxbeam import plot
@@ -194,6 +196,8 @@ def cmd_simulate(args) -> int:
     elapsed = time.perf_counter() - t0
     report = jb.assess(f, traj, limits=limits)
     commands = None if args.export_commands is None else _commands(f, traj, args, out)
+    # peaks, columns and figures from NumPy copies: each eager jax.numpy op would compile a program of its own
+    traj, emu = jax.tree.map(np.asarray, (traj, emu))
     summary = {
         "formation": {
             k: np.asarray(getattr(f, k)).tolist()
@@ -204,13 +208,13 @@ def cmd_simulate(args) -> int:
         "dt_s": float(dt),
         "samples": int(traj.t.shape[0]),
         "integrator": str(integrator),
-        "peak_wheel_rate_rad_s": float(jnp.max(jnp.abs(traj.wheel_rates))),
-        "peak_wheel_accel_rad_s2": float(jnp.max(jnp.abs(traj.wheel_accel))),
-        "peak_wheel_jerk_rad_s3": float(jnp.max(jnp.abs(traj.wheel_jerk))),
-        "peak_abs_beta_f_rad": float(jnp.max(jnp.abs(traj.beta_f))),
-        "peak_speed_m_s": float(jnp.max(traj.speed)),
+        "peak_wheel_rate_rad_s": float(np.max(np.abs(traj.wheel_rates))),
+        "peak_wheel_accel_rad_s2": float(np.max(np.abs(traj.wheel_accel))),
+        "peak_wheel_jerk_rad_s3": float(np.max(np.abs(traj.wheel_jerk))),
+        "peak_abs_beta_f_rad": float(np.max(np.abs(traj.beta_f))),
+        "peak_speed_m_s": float(np.max(traj.speed)),
         "emulator_max_drift_m": float(emu.max_drift),
-        "emulator_max_residual_m_s": float(jnp.max(emu.residual)),
+        "emulator_max_residual_m_s": float(np.max(emu.residual)),
         **report.as_dict(),
     }
     for key in ("first_reverse_time", "jackknife_time"):  # never: inf, as in sweep.csv (see the module docstring)
@@ -709,5 +713,25 @@ def main(argv=None) -> int:
         return 130
 
 
+def run() -> None:
+    """The ``jaxbeam`` console script (and ``python -m jaxbeam.cli``): :func:`main`, then the exit handlers, then
+    exit with its code, skipping the interpreter's teardown.
+
+    Freeing JAX's compiled programs, XLA's thread pools and every module one by one took 0.60–0.64 s after
+    :func:`main` returned (``jaxbeam simulate``, 2-core CPU; 0.17 s with this exit, the handlers included). Every
+    file is complete by then (written to a temporary file and renamed), the figures' helper process has been
+    waited for, and the ``atexit`` handlers still run (a coverage tool's, JAX's, multiprocessing's), so nothing
+    is lost. An uncaught exception exits the usual way, with its traceback.
+    """
+    code = main()
+    atexit._run_exitfuncs()  # noqa: SLF001 - the handlers os._exit would skip (stable since Python 2)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe (``| head``) or stream: nothing more can be said there
+            pass
+    os._exit(0 if code is None else int(code))
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

@@ -300,6 +300,18 @@ def test_console_script_help_and_error_without_traceback(tmp_path):
     assert bad.stderr == "jaxbeam simulate: error: --dt -1.0 is invalid: give a positive time step in s\n"
 
 
+def test_console_script_exits_with_mains_code_after_the_exit_handlers():
+    # run() skips the interpreter's teardown (os._exit), not the atexit handlers nor what is buffered on stdout
+    script = (
+        "import atexit, sys; from jaxbeam import cli; atexit.register(lambda: print('handler ran'));"
+        "sys.argv = ['jaxbeam', 'config'] + sys.argv[1:]; cli.run()"
+    )
+    good = subprocess.run([sys.executable, "-c", script, "--example"], capture_output=True, text=True)
+    assert good.returncode == 0 and "[formation]" in good.stdout and good.stdout.endswith("handler ran\n")
+    bad = subprocess.run([sys.executable, "-c", script, "--check", "no-such.toml"], capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stdout == "handler ran\n" and "Traceback" not in bad.stderr
+
+
 def test_reversing_robot_warns_and_summary_says_so(tmp_path):
     cfg = tmp_path / "reverse.toml"
     cfg.write_text(SHORT.replace("dt = 0.05", "dt = 0.05\nbeta_f0 = [0.0, 3.0]"))
