@@ -30,7 +30,7 @@ import numpy as np
 import optax
 
 from jaxbeam import _spline
-from jaxbeam._compile import QUICK_COMPILE, quick_jit
+from jaxbeam._compile import QUICK_COMPILE, device_array, quick_jit
 from jaxbeam._devices import shard_map, spread
 from jaxbeam._phase_plane import best_start, breaks_for
 from jaxbeam._status import Status
@@ -260,7 +260,7 @@ def solve(tables, spans, length, limits, opts, points_per_span, placement):
     max_steps, tol = int(opts["max_steps"]), float(opts["tol"])
     batch = np.shape(tables.s)[0]
     given = _spline.uniform_breaks(spans) if isinstance(placement, str) else np.asarray(placement, float)
-    given = jnp.asarray(np.broadcast_to(given, (batch, spans + 1)))
+    given = device_array(np.broadcast_to(given, (batch, spans + 1)))
     adaptive = isinstance(placement, str) and placement == "adaptive"
     splines = _placed(tables, TracedLimits.of(limits), given, spans=int(spans), adaptive=adaptive)
     (tables, splines), mesh, count = spread((tables, splines))
@@ -268,8 +268,8 @@ def solve(tables, spans, length, limits, opts, points_per_span, placement):
         tables,
         splines,
         (
-            *(jnp.asarray(float(x)) for x in (length, *(opts[k] for k in ("lr", "t_start", "t_end", "tol")))),
-            jnp.asarray(max_steps, jnp.int32),
+            *(device_array(float(x)) for x in (length, *(opts[k] for k in ("lr", "t_start", "t_end", "tol")))),
+            device_array(max_steps, jnp.int32),
         ),
         TracedLimits.of(limits),
         active=int(opts["active_points"]),

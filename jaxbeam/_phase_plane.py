@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam import _spline
-from jaxbeam._compile import quick_jit
+from jaxbeam._compile import device_array, quick_jit
 from jaxbeam._time_scaling import Gains, log_slowdowns, time_scale
 from jaxbeam.limits import TracedLimits
 
@@ -202,7 +202,12 @@ def casadi_start(table, limits, spans: int, placement):
     adaptive = isinstance(placement, str) and placement == "adaptive"
     given = _spline.as_breaks(spans if isinstance(placement, str) else placement)  # float64, as the user gave them
     breaks, shape = _placed_start(
-        table, TracedLimits.of(limits), float(table.s[-1]), spans, adaptive, jnp.asarray(given, table.s.dtype)
+        table,
+        TracedLimits.of(limits),
+        float(np.asarray(table.s)[-1]),
+        spans,
+        adaptive,
+        device_array(given, table.s.dtype),
     )
     placed = adaptive and adapts(limits)  # else the breaks are ``given`` (uniform under a jerk limit), exactly
     return _spline.as_breaks(np.asarray(breaks, float)) if placed else given, np.asarray(shape, float)

@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxbeam._compile import device_array
 from jaxbeam.profile import Profile
 
 DEGREE = 3
@@ -351,8 +352,8 @@ def to_profile(breaks, coeffs: np.ndarray, duration) -> Profile:
     times = b * durations[:, None]
     coef, times = _on_stored_knots(coef, times)
     if coeffs.ndim == 1:
-        return Profile(jnp.asarray(times[0]), jnp.asarray(coef[0]))
-    return Profile(jnp.asarray(times), jnp.asarray(coef))
+        return Profile(device_array(times[0]), device_array(coef[0]))
+    return Profile(device_array(times), device_array(coef))
 
 
 def _on_stored_knots(coef, times):
@@ -361,7 +362,7 @@ def _on_stored_knots(coef, times):
     would scale s̈ by the squared width error — 0.14% on the shortest adaptive spans at 200 spans. Each piece's
     polynomial is sampled at 5 points of its stored interval (it extends exactly past its own ends) and refitted.
     Identity in float64."""
-    stored = np.asarray(np.asarray(times).astype(jnp.zeros(()).dtype), float)
+    stored = np.asarray(np.asarray(times).astype(jnp.result_type(float)), float)
     if np.array_equal(stored, times):
         return coef, times
     u = np.linspace(0.0, 1.0, DEGREE + 2)

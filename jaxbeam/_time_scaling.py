@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam import _piecewise, _spline
-from jaxbeam._compile import quick_jit
+from jaxbeam._compile import device_array, quick_jit
 from jaxbeam.limits import TracedLimits
 from jaxbeam.path import interpolate, linear_cells
 
@@ -117,7 +117,7 @@ def check_points(basis: _spline.SplineBasis) -> CheckPoints:
     """:class:`CheckPoints` of ``basis`` (cached: the solves re-check the same dense grid several times)."""
     p = basis.tau.size
     index = np.minimum(np.arange(p + (-p % PAD)), p - 1)
-    return CheckPoints(*(jnp.asarray(getattr(basis, name)[index]) for name in CheckPoints._fields))
+    return CheckPoints(*(device_array(getattr(basis, name)[index]) for name in CheckPoints._fields))
 
 
 @quick_jit
@@ -128,7 +128,7 @@ def _maxima(c, duration, table, points: CheckPoints, limits: TracedLimits):
 
 
 def _checked(c, duration, table, basis, limits):
-    return _maxima(jnp.asarray(c), duration, table, check_points(basis), TracedLimits.of(limits))
+    return _maxima(device_array(c), duration, table, check_points(basis), TracedLimits.of(limits))
 
 
 def _speed_ratio(c, basis, limits) -> np.ndarray:

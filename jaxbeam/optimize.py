@@ -33,7 +33,7 @@ import numpy as np
 
 from jaxbeam import _casadi_backend, _optax_backend, _spline, manoeuvre, tracking
 from jaxbeam._checks import positive
-from jaxbeam._compile import quick_jit
+from jaxbeam._compile import device_array, quick_jit
 from jaxbeam._phase_plane import adapts, casadi_start, initial_guess
 from jaxbeam._status import Status
 from jaxbeam._time_scaling import (
@@ -341,7 +341,7 @@ def _solve_casadi(problem, table, options, report):
 def _solve_optax(problem, table, opts, report):
     batched = jnp.ndim(problem.formation.beam_length) == 1
     spans, limits = problem.spans, problem.limits
-    tables = table if batched else jax.tree.map(lambda x: x[None], table)
+    tables = table if batched else jax.tree.map(lambda x: device_array(np.asarray(x)[None]), table)  # no program
     t0 = time.perf_counter()
     c, duration, status, message, iters, breaks, viol = _optax_backend.solve(
         tables, spans, float(problem.track.length), limits, opts, problem.points_per_span, _placement_of(problem)
@@ -374,7 +374,7 @@ def _profile_and_samples(breaks, c, duration):
     prof = _spline.to_profile(breaks, c, duration)
     spans = np.shape(breaks)[-1] - 1
     t = np.linspace(0.0, 1.0, 4 * spans + 1)[None, :] * np.asarray(duration)[:, None]
-    s, v = _profile_samples(prof, jnp.asarray(t))
+    s, v = _profile_samples(prof, device_array(t))
     return prof, t, np.asarray(s), np.asarray(v)
 
 
@@ -391,7 +391,12 @@ def _in_dtype(status, message, violation, profile):
 
 
 def _unbatch(*batched):
-    return tuple(jax.tree.map(lambda x: x[0], b) for b in batched)
+    """The first entry of each batched result; JAX arrays are cut by NumPy (a JAX slice compiles a program)."""
+
+    def first(x):
+        return device_array(np.asarray(x)[0]) if isinstance(x, jax.Array) else x[0]
+
+    return tuple(jax.tree.map(first, b) for b in batched)
 
 
 def _single(result: OptimizeResult, what: str):

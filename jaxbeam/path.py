@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbeam._compile import quick_jit
+from jaxbeam._compile import device_array, quick_jit
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.integrators import resolve
 from jaxbeam.motion import PathMotion
@@ -105,7 +105,7 @@ def path_table(formation, track, *, points: int = 2001, beta_f0=None) -> PathTab
     batched = jnp.ndim(formation.beam_length) == 1
     beta_f0 = initial_angles(formation, beta_f0)
     build = _tables if batched else _table
-    return build(formation, track, beta_f0, jnp.asarray(length, beta_f0.dtype), int(points) - 1)
+    return build(formation, track, beta_f0, device_array(length, beta_f0.dtype), int(points) - 1)
 
 
 @quick_jit(static_argnames=("n_steps",))
