@@ -52,9 +52,8 @@ def _as_float_array(name: str, value):
         raise ValueError(f"Formation: {name}={value!r} is complex; give a real number")
     if isinstance(value, jax.Array) and jnp.issubdtype(value.dtype, jnp.floating):
         return value
-    if np.issubdtype(arr.dtype, np.floating):
-        return device_array(arr)
-    return device_array(arr, jnp.result_type(float))
+    # NumPy in the dtype JAX will store (float64 is float32 without x64): checked, then lifted (device_array)
+    return arr.astype(jax.dtypes.canonicalize_dtype(arr.dtype) if np.issubdtype(arr.dtype, np.floating) else float)
 
 
 def _validate(f: Formation) -> None:
@@ -134,15 +133,17 @@ class Formation:
             value = getattr(self, name)
             converted[name] = jnp.asarray(value) if traced else _as_float_array(name, value)
         if self.attach is None:
-            xp = jnp if traced else np  # concrete: no program compiled per shape (jaxbeam._compile.device_array)
+            xp = jnp if traced else np  # concrete: NumPy, no program compiled per shape
             half = xp.asarray(converted["beam_length"]) / 2
-            converted["attach"] = device_array(xp.stack([half, -half], axis=-1))
+            converted["attach"] = xp.stack([half, -half], axis=-1)
         else:
             converted["attach"] = jnp.asarray(self.attach) if traced else _as_float_array("attach", self.attach)
         for name, value in converted.items():
             object.__setattr__(self, name, value)
         if not traced:  # inside jit/vmap/grad the values are unknown now; shapes are checked by the functions
             _validate(self)
+            for name, value in converted.items():  # checked concrete values, lifted (a constant inside a trace)
+                object.__setattr__(self, name, device_array(value))
 
     @property
     def n_robots(self) -> int:
@@ -170,4 +171,11 @@ def stack(formations: Sequence[Formation]) -> Formation:
     counts = {f.n_robots for f in formations}
     if len(counts) != 1:
         raise ValueError(f"stack: formations have different robot counts {sorted(counts)}; batch equal counts")
-    return jax.tree.map(lambda *xs: jnp.stack(xs), *formations)
+    return jax.tree.map(_stacked, *formations)
+
+
+def _stacked(*xs):
+    """The leaves stacked on a new leading axis; concrete ones by NumPy (no program compiled per shape)."""
+    if any(_is_traced(x) for x in xs):
+        return jnp.stack(xs)
+    return device_array(np.stack([np.asarray(x) for x in xs]))
