@@ -8,10 +8,9 @@ import functools
 
 import casadi as ca
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from jaxbeam._compile import loop_jit
+from jaxbeam._compile import device_array, loop_jit
 
 
 class _JaxCallback(ca.Callback):
@@ -55,7 +54,8 @@ class LastPoint:
     def __call__(self, x):
         x = np.asarray(x, float).ravel()
         if self.key is None or not np.array_equal(self.key, x):
-            self.key, self.value = x.copy(), self.fn(jnp.asarray(x))
+            # NumPy copies: IPOPT's callbacks slice them, and a slice of a JAX array compiles a program
+            self.key, self.value = x.copy(), jax.tree.map(np.asarray, self.fn(device_array(x)))
         return self.value
 
 

@@ -20,6 +20,18 @@ to 119.6 s, with the same run time and the same duration to 1e-8 (with level 0 a
 formations keep XLA's defaults (a 4096-formation sweep ran 19.4–22.9 s with the classic emitters against
 21.3–21.7 s: no clear gain to trade for the million-formation benchmark), as does any call from inside a trace,
 compiled with the caller's options. The options name XLA debug flags that other backends ignore.
+
+Eager JAX compiles every operation it runs outside a trace as a program of its own, once per shape and dtype
+(10–80 ms each on a 2-core CPU, lowered again in every process even when the persistent cache holds it), and an
+eager ``lax.scan`` once per call. So concrete values reach the device by :func:`device_array` (``jax.device_put``,
+not ``jnp.asarray``), set-up arithmetic on concrete values is NumPy, and the public functions a user calls eagerly
+run as one :func:`quick_jit` program (``assess``, ``clearance``, ``footprint_polygons``, ``constraint_matrix``,
+``dh.wheel_frames``, ``control.plant_step``, ``SplineMotion.from_controls``, …). Counted from JAX's compile log in
+fresh processes (``tests/test_compile.py`` keeps the first): building, simulating, emulating and assessing the
+paper's scenario compiled 63 one-operation programs and now none; the notebooks' kernels (small mode): 01 117
+(4.8 s of lowering and compiling) → 50 (2.0 s, 31 of them in its own cells), 05 382 (~28 s) → 20 (0.9 s), 06 112
+(14.0 s, eight of them eager scans of ``plant_step`` at 0.7 s each and one of a batch's reference rollouts at 3.0 s)
+→ 55 (2.7 s, 23 in its own cells).
 """
 
 from __future__ import annotations

@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxbeam import _checks
+from jaxbeam._compile import quick_jit
 from jaxbeam.dh import apply, contact_points, contact_vector, robot_chain
 from jaxbeam.formation import Formation
 
@@ -187,8 +188,14 @@ def constraint_matrix(formation: Formation, q) -> jax.Array:
         >>> jb.constraint_matrix(jb.Formation(), jnp.zeros(9)).shape
         (8, 9)
     """
+    (q,) = _checks.shapes(q=(q, (3 + 3 * formation.n_robots,)))
+    return _constraint_matrix(formation, q)
+
+
+@quick_jit
+def _constraint_matrix(formation, q):
+    """:func:`constraint_matrix` unchecked, one program (eagerly, ``jacfwd`` compiles one per operation)."""
     n = formation.n_robots
-    (q,) = _checks.shapes(q=(q, (3 + 3 * n,)))
     material = q[3 + n :].reshape(n, 2)
 
     def contacts(q):

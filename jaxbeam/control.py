@@ -36,6 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam import _checks, integrators
+from jaxbeam._compile import device_array, quick_jit
 from jaxbeam._numerics import safe_norm
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.dh import axle_poses
@@ -212,10 +213,14 @@ def _check_motion(motion):
 
 def _reference(formation, motion, dt, n_steps) -> Reference:
     beta = initial_angles(formation, None, motion)  # β_f(0) = 0, or β_f(T) = π facing backward
-    traj = rollout_steps(formation, motion, beta, jnp.asarray(dt, beta.dtype), n_steps, RK4(), order=1)
-    w = traj.wheel_rates
-    feedforward = jnp.concatenate([(w[:-1] + w[1:]) / 2, w[-1:]])
-    return Reference(traj.t, traj.pose, traj.beta_f, w, feedforward)
+    traj = rollout_steps(formation, motion, beta, device_array(dt, beta.dtype), n_steps, RK4(), order=1)
+    return Reference(traj.t, traj.pose, traj.beta_f, traj.wheel_rates, _feedforward(traj.wheel_rates))
+
+
+@quick_jit
+def _feedforward(w):
+    """The rates held over each step (N, n, 2): the mean of its two samples' (the last sample's own)."""
+    return jnp.concatenate([(w[:-1] + w[1:]) / 2, w[-1:]])
 
 
 def reference(formation: Formation, motion: Motion, dt: float = 0.01, *, n_steps: int | None = None) -> Reference:
@@ -256,6 +261,7 @@ def plant_step(formation: Formation, pose, beta_f, applied, dt):
     return _plant_step(formation, pose, beta_f, applied, dt)
 
 
+@quick_jit
 def _plant_step(formation, pose, beta_f, applied, dt):
     def rates(_, x):
         twist, beta_f_dot, _ = forward_kinematics(formation, x[:3], x[3:], applied)
@@ -451,15 +457,23 @@ def lqr(
         raise ValueError("r must be positive definite (every wheel-rate correction must cost something)")
     Q_final = Q if q_final is None else _weights("q_final", q_final, 3 + n, None)
 
-    def one(f):
-        ref = _reference(f, motion, dt, n_steps)
-        dtype = ref.pose.dtype
-        gains, A, B, P0 = _lqr_core(f, ref, jnp.asarray(dt, dtype), *(jnp.asarray(m, dtype) for m in (Q, R, Q_final)))
-        return LQR(ref, gains, A, B, P0, dt)
+    if formation.batch_shape:  # one program for the batch (eagerly, vmap would run it operation by operation)
+        return LQR(*_lqr_batch(formation, motion, dt, Q, R, Q_final, n_steps=n_steps), dt)
+    return LQR(*_lqr_one(formation, motion, dt, Q, R, Q_final, n_steps), dt)
 
-    if formation.batch_shape:
-        return jax.vmap(one)(formation)
-    return one(formation)
+
+def _lqr_one(formation, motion, dt, Q, R, Q_final, n_steps):
+    """One formation's reference and ``(gains, A, B, P0)``: :class:`LQR`'s fields but ``dt``."""
+    ref = _reference(formation, motion, dt, n_steps)
+    dtype = ref.pose.dtype
+    weights = (device_array(m, dtype) for m in (Q, R, Q_final))
+    gains, A, B, P0 = _lqr_core(formation, ref, device_array(dt, dtype), *weights)
+    return ref, gains, A, B, P0
+
+
+@quick_jit(static_argnames=("n_steps",))
+def _lqr_batch(formations, motion, dt, Q, R, Q_final, *, n_steps):
+    return jax.vmap(lambda f: _lqr_one(f, motion, dt, Q, R, Q_final, n_steps))(formations)
 
 
 def kanayama(
@@ -609,11 +623,17 @@ _run_stacked = jax.jit(lambda f, c, d, k: _run(f, c, d, k, fold=False))
 _run_folded = jax.jit(jax.vmap(lambda f, c, d, k: _run(f, c, d, k, fold=True), in_axes=(None, None, None, 0)))
 
 
+@quick_jit(static_argnames=("n_steps",))
+def _references(formations, motion, dt, *, n_steps):
+    """The :class:`Reference` of each formation of a batch, one program."""
+    return jax.vmap(lambda f: _reference(f, motion, dt, n_steps))(formations)
+
+
 def _controller_for(formation, motion, controller, dt, n_steps, *, batched=False):
     """The controller to run: ``controller`` (checked against dt and the motion), or open loop for None."""
     if controller is None:
         if batched:
-            return jax.vmap(lambda f: _FeedForward(_reference(f, motion, dt, n_steps), dt))(formation)
+            return _FeedForward(_references(formation, motion, dt, n_steps=n_steps), dt)
         return _FeedForward(_reference(formation, motion, dt, n_steps), dt)
     if not isinstance(controller, (LQR, Kanayama, _FeedForward)):
         raise ValueError(
@@ -679,6 +699,7 @@ def _finite(s: _Sample):
     return jnp.all(jnp.isfinite(s.error)) & jnp.all(jnp.isfinite(s.beta_error)) & jnp.all(jnp.isfinite(s.command))
 
 
+@quick_jit
 def _finish(s: _Sample, ref: Reference) -> ClosedLoop:
     finite = _finite(s)
     max_beta = jnp.max(jnp.abs(s.beta_error))
@@ -833,10 +854,10 @@ def monte_carlo(
     s = jax.tree.map(lambda *xs: np.concatenate(xs, axis=-1), *outputs)
     jackknife = ~(s.max_beta_error <= JACKKNIFE_BOUND) | ~s.finite
     return MonteCarlo(
-        jnp.asarray(np.where(s.finite, s.max_error, np.inf)),
-        jnp.asarray(s.final_error),
-        jnp.asarray(s.peak_wheel_rate),
-        jnp.asarray(s.max_beta_error),
-        jnp.asarray(s.max_slip),
-        jnp.asarray(jackknife),
+        device_array(np.where(s.finite, s.max_error, np.inf)),
+        device_array(s.final_error),
+        device_array(s.peak_wheel_rate),
+        device_array(s.max_beta_error),
+        device_array(s.max_slip),
+        device_array(jackknife),
     )

@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 from jax.custom_batching import custom_vmap
 
+from jaxbeam._compile import quick_jit
 from jaxbeam._numerics import computed_once
 from jaxbeam.formation import Formation
 
@@ -252,6 +253,12 @@ def wheel_frames(formation: Formation, pose, beta_f, wheel_angles) -> jax.Array:
     Returns:
         Array (n, 2, 4, 4) of wheel-centre frames in the world.
     """
+    return _wheel_frames(formation, pose, beta_f, wheel_angles)
+
+
+@quick_jit
+def _wheel_frames(formation, pose, beta_f, wheel_angles):
+    """:func:`wheel_frames` as one program (called eagerly, as in a notebook, each operation would compile one)."""
     return as_matrix(reduce(compose, robot_chain(formation, pose, beta_f, wheel_angles)))
 
 

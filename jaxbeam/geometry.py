@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam import _checks
+from jaxbeam._compile import device_array, quick_jit
 from jaxbeam._numerics import safe_norm
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.dh import axle_poses
@@ -102,6 +103,11 @@ def footprint_polygons(formation: Formation, pose, beta_f, footprint: Footprint 
     Returns:
         Array (…, n + 1, 4, 2): each body's four corners counter-clockwise, metres.
     """
+    return _polygons(formation, *_checked_states(formation, pose, beta_f, footprint))
+
+
+def _checked_states(formation, pose, beta_f, footprint):
+    """``(pose, beta_f, footprint)`` checked (ValueError naming the argument), the footprint defaulted."""
     footprint = Footprint() if footprint is None else footprint
     if not isinstance(footprint, Footprint):
         raise ValueError(f"footprint={_checks.describe(footprint)} must be a jaxbeam Footprint")
@@ -114,6 +120,13 @@ def footprint_polygons(formation: Formation, pose, beta_f, footprint: Footprint 
             f"pose has shape {pose.shape} and beta_f {beta_f.shape}; expected (..., 3) and (..., {n}) with the "
             "same leading shape"
         )
+    return pose, beta_f, footprint
+
+
+@quick_jit
+def _polygons(formation, pose, beta_f, footprint):
+    """:func:`footprint_polygons` unchecked, one program (eagerly, each of its operations compiled one of its own)."""
+    n = beta_f.shape[-1]
     flat = jax.vmap(_polygons_one, in_axes=(None, 0, 0, None))(
         formation, pose.reshape(-1, 3), beta_f.reshape(-1, n), footprint
     )
@@ -131,8 +144,8 @@ class Corridor:
 
     def __init__(self, walls: Sequence | None = None, wall=None, *, segments=None):
         if segments is not None or wall is not None:  # the field form (segments, wall), as copies give it
-            object.__setattr__(self, "segments", jnp.asarray(walls if segments is None else segments))
-            object.__setattr__(self, "wall", jnp.asarray(wall))
+            object.__setattr__(self, "segments", device_array(walls if segments is None else segments))
+            object.__setattr__(self, "wall", device_array(wall))
             return
         if isinstance(walls, np.ndarray) and walls.ndim == 2:
             walls = [walls]
@@ -155,8 +168,8 @@ class Corridor:
                 raise ValueError(f"walls[{j}] repeats point {k} ({p[k].tolist()}); drop the duplicate")
             segments.append(np.stack([p[:-1], p[1:]], 1))
             owner.append(np.full(p.shape[0] - 1, j))
-        object.__setattr__(self, "segments", jnp.asarray(np.concatenate(segments)))
-        object.__setattr__(self, "wall", jnp.asarray(np.concatenate(owner)))
+        object.__setattr__(self, "segments", device_array(np.concatenate(segments)))
+        object.__setattr__(self, "wall", device_array(np.concatenate(owner)))
 
     @property
     def walls(self) -> list[np.ndarray]:
@@ -422,10 +435,17 @@ def clearance(
             )
     if smooth is not None:
         smooth = _checks.positive("smooth", smooth, "a soft-minimum length in metres, or None")
-    polygons = footprint_polygons(formation, traj.pose, traj.beta_f, footprint)  # (N, B, 4, 2)
+    pose, beta_f, footprint = _checked_states(formation, traj.pose, traj.beta_f, footprint)
+    return _clearance(formation, device_array(traj.t), pose, beta_f, corridor, footprint, smooth=smooth)
+
+
+@quick_jit(static_argnames=("smooth",))
+def _clearance(formation, t, pose, beta_f, corridor, footprint, *, smooth):
+    """:func:`clearance` unchecked, one program."""
+    polygons = _polygons(formation, pose, beta_f, footprint)  # (N, B, 4, 2)
     d = body_wall_distances(polygons, corridor)  # (N, B, S)
     by_body = _soft_min(d, smooth, -1)
     distance = _soft_min(by_body, smooth, -1)
     flat = jnp.argmin(d.reshape(-1))
     index, body, segment = jnp.unravel_index(flat, d.shape)
-    return Clearance(distance, by_body, d.reshape(-1)[flat], traj.t[index], body, corridor.wall[segment], index)
+    return Clearance(distance, by_body, d.reshape(-1)[flat], t[index], body, corridor.wall[segment], index)

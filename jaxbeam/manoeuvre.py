@@ -47,7 +47,7 @@ import optax
 
 from jaxbeam import _casadi_jax, _checks, _spline
 from jaxbeam._augmented_lagrangian import minimise
-from jaxbeam._compile import loop_jit
+from jaxbeam._compile import device_array, loop_jit
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam._status import Status
 from jaxbeam.formation import Formation
@@ -291,7 +291,7 @@ def _fit(motion: Motion, start, goal, spans: int, n_samples: int) -> np.ndarray:
     ``motion``'s poses in time (least squares at ``n_samples`` times; φ unwrapped)."""
     duration = motion.duration
     tau = np.linspace(0.0, 1.0, n_samples)
-    pose = np.array(motion.pose_twist(jnp.asarray(tau * duration))[0], float)
+    pose = np.array(motion.pose_twist(device_array(tau * duration))[0], float)
     pose[:, 2] = np.unwrap(pose[:, 2])
     pose[:, 2] += 2 * np.pi * np.round((start[2] - pose[0, 2]) / (2 * np.pi))  # on start's branch of φ
     basis = _spline.values(spans, tau, DEGREE)
@@ -584,20 +584,20 @@ def through_corridor(
         problems.append(
             _Problem(
                 f,
-                jnp.asarray(start, dtype),
-                jnp.asarray(goal, dtype),
-                jnp.asarray(motion.duration, dtype),
+                device_array(start, dtype),
+                device_array(goal, dtype),
+                device_array(motion.duration, dtype),
                 corridor,
                 footprint,
-                jnp.asarray(margin, dtype),
-                jnp.asarray(max(margin, 0.01), dtype),
-                jnp.asarray(beta_bound, dtype),
+                device_array(margin, dtype),
+                device_array(max(margin, 0.01), dtype),
+                device_array(beta_bound, dtype),
                 limits.traced(dtype),
                 n_steps,
                 limits.max_jerk is not None,
             )
         )
-        xs.append(jnp.concatenate([jnp.ones((1,), dtype), jnp.asarray(free.ravel(), dtype)]))
+        xs.append(device_array(np.concatenate([[1.0], np.ravel(free)]), dtype))
     batched = np.ndim(formation.beam_length) == 1
     stacked_problem = _stack(problems) if batched else problems[0]
     x = jnp.stack(xs) if batched else xs[0]
@@ -669,7 +669,7 @@ def _finish(problem: _Problem, x, raw, iterations, guide_motion, backend, option
     _, raw, x, fine, c, violation = best
     x = jnp.asarray(x)
     traj = problem.rollout(x)
-    max_beta = float(jnp.max(jnp.abs(fine.beta_f)))
+    max_beta = float(np.max(np.abs(fine.beta_f)))
     guide_traj = rollout_steps(
         problem.formation,
         guide_motion,

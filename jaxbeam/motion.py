@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam import _checks, _piecewise, _spline
-from jaxbeam._compile import device_array
+from jaxbeam._compile import device_array, quick_jit
 from jaxbeam._numerics import safe_norm
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.profile import Profile
@@ -190,11 +190,7 @@ class SplineMotion(Motion):
                 f"controls has shape {tuple(controls.shape)}; expected (spans + degree, 3) with spans >= 1 "
                 f"(degree={degree}): one (x_M, y_M, φ) control pose per row"
             )
-        spans = controls.shape[0] - degree
-        matrix = device_array(_spline.piece_matrix(spans, degree), controls.dtype)
-        coeffs = jnp.einsum("kdm,mc->kdc", matrix, controls)
-        knots = jnp.linspace(0.0, 1.0, spans + 1, dtype=controls.dtype) * duration
-        return cls(knots, coeffs, _piece_distances(knots, coeffs), degree)
+        return cls(*_spline_pieces(controls, duration, degree=degree), degree)
 
     @classmethod
     def rest_to_rest(cls, start, end, interior, duration, *, degree: int = 4) -> SplineMotion:
@@ -206,8 +202,7 @@ class SplineMotion(Motion):
         interior = _checks.as_float("interior", interior)
         if start.shape != (3,) or end.shape != (3,):
             raise ValueError(f"start and end must be poses (x_M, y_M, φ) of shape (3,); got {start.shape}, {end.shape}")
-        controls = jnp.concatenate([jnp.broadcast_to(start, (degree, 3)), interior, jnp.broadcast_to(end, (degree, 3))])
-        return cls.from_controls(controls, duration, degree=degree)
+        return cls.from_controls(_rest_controls(start, end, interior, degree=degree), duration, degree=degree)
 
     @property
     def knot_times(self):
@@ -233,6 +228,23 @@ class SplineMotion(Motion):
     def speed(self, t):
         """|v_M| at times ``t``, m/s."""
         return safe_norm(self.pose_twist(t)[1][..., :2])
+
+
+@quick_jit(static_argnames=("degree",))
+def _spline_pieces(controls, duration, *, degree):
+    """Knots (K+1,), local coefficients (K, degree+1, 3) and knot distances (K+1,) of the uniform B-spline with
+    ``controls`` (K + degree, 3) over [0, ``duration``]: one program (eagerly, one per operation)."""
+    spans = controls.shape[0] - degree
+    matrix = jnp.asarray(_spline.piece_matrix(spans, degree), controls.dtype)
+    coeffs = jnp.einsum("kdm,mc->kdc", matrix, controls)
+    knots = jnp.linspace(0.0, 1.0, spans + 1, dtype=controls.dtype) * duration
+    return knots, coeffs, _piece_distances(knots, coeffs)
+
+
+@quick_jit(static_argnames=("degree",))
+def _rest_controls(start, end, interior, *, degree):
+    """The controls of a rest-to-rest spline: ``degree`` copies of ``start``, ``interior``, ``degree`` of ``end``."""
+    return jnp.concatenate([jnp.broadcast_to(start, (degree, 3)), interior, jnp.broadcast_to(end, (degree, 3))])
 
 
 def _distance(knots, coeffs, a, b):

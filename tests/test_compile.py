@@ -30,10 +30,11 @@ def test_device_array_passes_arrays_and_tracers_to_jnp_asarray():
 
 
 # Every program a fresh process compiles (lowers: the persistent cache still lowers) while it builds the paper's
-# scenario, runs and emulates it and assesses it against limits. Eager jax.numpy on concrete values would add one
-# program per operation and shape (stage, convert_element_type, stack, true_divide, reduce_max, ...).
+# scenario, runs and emulates it, assesses it against limits, measures its clearance in a hallway, builds a free
+# motion and steps the plant. Eager jax.numpy on concrete values would add one program per operation and shape
+# (stage, convert_element_type, stack, true_divide, reduce_max, ...), and an eager lax.scan one per call.
 _SCENARIO = """
-import json, logging, re, jax
+import json, logging, re, jax, numpy as np
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_log_compiles", True)
 names = []
@@ -56,14 +57,22 @@ traj = jb.simulate(f, track, profile, dt=0.01)
 emulation = jb.emulate(f, traj)
 limits = jb.WheelLimits(max_rate=8.0, max_accel=4.0)
 report = jb.assess(f, traj, emulation, limits=limits)
+hall = jb.hallway(1.2)
+pose, beta_f, rates = (np.asarray(x) for x in (traj.pose, traj.beta_f, traj.wheel_rates))  # sliced by NumPy
+bodies = jb.footprint_polygons(f, pose[:50], beta_f[:50])
+space = jb.clearance(f, traj, hall)
+free = jb.SplineMotion.rest_to_rest([0.0, 0.0, 0.0], [1.0, 0.5, 0.3], [[0.3, 0.1, 0.1], [0.6, 0.3, 0.2]], 4.0)
+steps = [jb.control.plant_step(f, pose[k], beta_f[k], rates[k], 0.01) for k in (10, 20)]
 print(json.dumps(names))
 """
-OWN = {"_evaluate", "_ik_rollout", "_leading", "_emulation", "_padded", "_reduced", "_table", "_peaks"}
+OWN = {"_evaluate", "_ik_rollout", "_leading", "_emulation", "_padded", "_reduced"}  # jaxbeam's compiled cores
+OWN |= {"_polygons", "_clearance", "_rest_controls", "_spline_pieces", "_plant_step"}
 
 
 def test_building_running_and_assessing_a_scenario_compiles_only_jaxbeams_programs():
     out = subprocess.run([sys.executable, "-c", _SCENARIO], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     names = json.loads(out.stdout.strip().splitlines()[-1])
-    assert "_ik_rollout" in names and "_reduced" in names  # the log was read: the rollout and assess's metrics
+    assert {"_ik_rollout", "_reduced", "_clearance", "_plant_step"} <= set(names)  # the log was read
     assert set(names) <= OWN, f"eager programs: {sorted(set(names) - OWN)}"
+    assert names.count("_plant_step") == 1  # a second step at other values reuses the program
