@@ -27,11 +27,14 @@ eager ``lax.scan`` once per call. So concrete values reach the device by :func:`
 not ``jnp.asarray``), set-up arithmetic on concrete values is NumPy, and the public functions a user calls eagerly
 run as one :func:`quick_jit` program (``assess``, ``clearance``, ``footprint_polygons``, ``constraint_matrix``,
 ``dh.wheel_frames``, ``control.plant_step``, ``SplineMotion.from_controls``, …). Counted from JAX's compile log in
-fresh processes (``tests/test_compile.py`` keeps the first): building, simulating, emulating and assessing the
-paper's scenario compiled 63 one-operation programs and now none; the notebooks' kernels (small mode): 01 117
-(4.8 s of lowering and compiling) → 50 (2.0 s, 31 of them in its own cells), 05 382 (~28 s) → 20 (0.9 s), 06 112
-(14.0 s, eight of them eager scans of ``plant_step`` at 0.7 s each and one of a batch's reference rollouts at 3.0 s)
-→ 55 (2.7 s, 23 in its own cells).
+fresh processes (``tests/test_compile.py`` keeps the first), with the lowering and compile times that log gives:
+building, simulating, emulating and assessing the paper's scenario compiled 63 one-operation programs and now
+none (``assess`` alone 1.9–2.0 s → 0.26–0.28 s); the notebooks' kernels (small mode): 01 117 (4.8 s) → 50 (2.0 s,
+31 of them in its own cells), 05 382 (~28 s) → 20 (0.9 s), 06 112 (14.0 s, eight eager scans of ``plant_step`` at
+0.7 s each and one of a batch's reference rollouts at 3.0 s) → 55 (2.7 s, 23 in its own cells). The one-program
+versions cost compiles of their own, so the notebooks' tests gained less (side by side, empty caches, 2026-12-21):
+01 10.2 s → 9.1–9.5 s, 05 65–69 s → 59–62 s, 06 39–48 s → 39–50 s (in one process with the suite's XLA flags
+43.1–43.9 s → 38.7–41.4 s).
 """
 
 from __future__ import annotations
