@@ -7,10 +7,11 @@ in numpy — same integrator (RK4 on β_f), same commanded motion, same process.
 Memory: peak resident memory of ``jaxbeam.sweep`` (IK rollout + FK emulator + metrics, nothing stored per step)
 in fresh subprocesses for several (batch, steps); it must grow with the batch, not with the steps.
 
-First calls, in fresh processes (three), compile included: ``jb.simulate`` of the paper's scenario, then the next
-call with another ``dt`` (a step count in the same length bucket reuses the rollout's program), one on another track
-of the same size bucket, ``jb.sweep`` of 100 formations then of 110 (the same batch bucket), and ``jb.simulate`` of
-the optimiser's 100-span profile then of its 120-span one (the same piece bucket).
+First calls, in fresh processes (three), compile included: ``jb.simulate`` of the paper's scenario,
+``jb.assess`` of it against limits it breaks and ``jb.clearance`` of it in a 1.2 m hallway, then the next
+``jb.simulate`` with another ``dt`` (a step count in the same length bucket reuses the rollout's program), one on
+another track of the same size bucket, ``jb.sweep`` of 100 formations then of 110 (the same batch bucket), and
+``jb.simulate`` of the optimiser's 100-span profile then of its 120-span one (the same piece bucket).
 
 Run: ``python benchmarks/rollout.py [--x64] [--steps 2000] [--memory-full] [--out FILE]``. Prints JSON.
 """
@@ -147,13 +148,19 @@ def timed(name, fn):
     t0 = time.perf_counter()
     jax.block_until_ready(fn())
     out[name] = time.perf_counter() - t0
-timed("first", lambda: jb.simulate(jb.Formation(), track, profile, dt=0.01).wheel_rates)
+traj = []
+timed("first", lambda: traj.append(jb.simulate(jb.Formation(), track, profile, dt=0.01)) or traj[0].wheel_rates)
+# the first calls a user makes on that result: checked against limits it breaks (the report locates the excess),
+# and measured in a hallway
+tight = jb.WheelLimits(4.0, 4.0)
+timed("assess_first", lambda: jb.assess(jb.Formation(), traj[0], limits=tight).metrics.peak_wheel_rate)
+timed("clearance_first", lambda: jb.clearance(jb.Formation(), traj[0], jb.hallway(1.2)).min)
+limits = jb.WheelLimits(10.0, 20.0)
 timed("new_dt", lambda: jb.simulate(jb.Formation(), track, profile, dt=0.012).wheel_rates)  # the same length bucket
 # another corner radius and straight length: a track of the same size bucket
 other = jb.corner_track([jb.Straight(2.5), jb.Corner(0.8, np.pi / 2), jb.Straight(2.5), jb.Corner(0.8, -np.pi / 2),
                          jb.Straight(2.5)])
 timed("new_track", lambda: jb.simulate(jb.Formation(), other, jb.speed_profile(other), dt=0.01).wheel_rates)
-limits = jb.WheelLimits(10.0, 20.0)
 def batch(b):
     return jb.stack([jb.Formation(hitch_offset=h) for h in np.linspace(0.05, 0.3, b)])
 timed("sweep_first", lambda: jb.sweep(batch(100), track, profile, dt=0.05, limits=limits).peak_wheel_rate)
@@ -168,10 +175,11 @@ print(json.dumps(out))
 
 def first_calls(x64: bool) -> dict:
     """In a fresh process (JAX's persistent compilation cache off), compile included, imports not: the first
-    ``jb.simulate`` (paper course, dt 0.01 s); the next at dt 0.012 s (another step count in the same length bucket:
-    no new rollout program); one on another track of the same size bucket (corner radius 0.8 m, straights 2.5 m);
-    the first ``jb.sweep`` of 100 formations (dt 0.05 s) and then one of 110 (the same batch bucket); a
-    ``jb.simulate`` of the optimiser's 100-span profile and then of its 120-span one (the same piece bucket)."""
+    ``jb.simulate`` (paper course, dt 0.01 s), ``jb.assess`` and ``jb.clearance`` of its result; the next at dt
+    0.012 s (another step count in the same length bucket: no new rollout program); one on another track of the
+    same size bucket (corner radius 0.8 m, straights 2.5 m); the first ``jb.sweep`` of 100 formations (dt 0.05 s)
+    and then one of 110 (the same batch bucket); a ``jb.simulate`` of the optimiser's 100-span profile and then of
+    its 120-span one (the same piece bucket)."""
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     out = subprocess.run(
         [sys.executable, "-c", FIRST_SIMULATE, "1" if x64 else "0"], capture_output=True, text=True, check=True, env=env
@@ -229,6 +237,8 @@ def main(argv=None):
     calls = [first_calls(args.x64) for _ in range(3)]
     names = {
         "first": "simulate_first_call_fresh_process_s",
+        "assess_first": "assess_first_call_s",
+        "clearance_first": "clearance_first_call_s",
         "new_dt": "simulate_new_dt_after_first_call_s",
         "new_track": "simulate_new_track_after_first_call_s",
         "sweep_first": "sweep_100_first_call_s",
