@@ -28,13 +28,14 @@ not ``jnp.asarray``), set-up arithmetic on concrete values is NumPy, and the pub
 run as one :func:`quick_jit` program (``assess``, ``clearance``, ``footprint_polygons``, ``constraint_matrix``,
 ``dh.wheel_frames``, ``control.plant_step``, ``SplineMotion.from_controls``, …). Counted from JAX's compile log in
 fresh processes (``tests/test_compile.py`` keeps the first), with the lowering and compile times that log gives:
-building, simulating, emulating and assessing the paper's scenario compiled 63 one-operation programs and now
-none (``assess`` alone 1.9–2.0 s → 0.26–0.28 s); the notebooks' kernels (small mode): 01 117 (4.8 s) → 50 (2.0 s,
-31 of them in its own cells), 05 382 (~28 s) → 20 (0.9 s), 06 112 (14.0 s, eight eager scans of ``plant_step`` at
-0.7 s each and one of a batch's reference rollouts at 3.0 s) → 55 (2.7 s, 23 in its own cells). The one-program
-versions cost compiles of their own, so the notebooks' tests gained less (side by side, empty caches, 2026-12-21):
-01 10.2 s → 9.1–9.5 s, 05 65–69 s → 59–62 s, 06 39–48 s → 39–50 s (in one process with the suite's XLA flags
-43.1–43.9 s → 38.7–41.4 s).
+``jaxbeam simulate`` compiled 73 programs, 63 of them one-operation ones, and now 10; building, simulating,
+emulating and assessing the paper's scenario in a script 56 (50) and now 7. The first ``assess`` of a rollout took
+1.7–2.0 s and now 0.29–0.31 s, the first ``clearance`` 7.8 s and now 0.9–1.0 s (``benchmarks/rollout.py``). The
+notebooks' kernels (small mode): 01 117 (4.8 s) → 50 (2.0 s, 31 of them in its own cells), 05 382 (~28 s) → 20
+(0.9 s), 06 112 (14.0 s, eight eager scans of ``plant_step`` at 0.7 s each and one of a batch's reference rollouts
+at 3.0 s) → 55 (2.7 s, 23 in its own cells). The one-program versions cost compiles of their own, so the
+notebooks' tests gained less (side by side, empty caches, 2026-12-21): 01 10.2 s → 9.1–9.5 s, 05 65–69 s →
+59–62 s, 06 39–48 s → 39–50 s (in one process with the suite's XLA flags 43.1–43.9 s → 38.7–41.4 s).
 """
 
 from __future__ import annotations
