@@ -190,7 +190,8 @@ class SplineMotion(Motion):
                 f"controls has shape {tuple(controls.shape)}; expected (spans + degree, 3) with spans >= 1 "
                 f"(degree={degree}): one (x_M, y_M, φ) control pose per row"
             )
-        return cls(*_spline_pieces(controls, duration, degree=degree), degree)
+        matrix = device_array(_spline.piece_matrix(controls.shape[0] - degree, degree), controls.dtype)
+        return cls(*_spline_pieces(matrix, controls, duration), degree)
 
     @classmethod
     def rest_to_rest(cls, start, end, interior, duration, *, degree: int = 4) -> SplineMotion:
@@ -230,12 +231,13 @@ class SplineMotion(Motion):
         return safe_norm(self.pose_twist(t)[1][..., :2])
 
 
-@quick_jit(static_argnames=("degree",))
-def _spline_pieces(controls, duration, *, degree):
+@quick_jit
+def _spline_pieces(matrix, controls, duration):
     """Knots (K+1,), local coefficients (K, degree+1, 3) and knot distances (K+1,) of the uniform B-spline with
-    ``controls`` (K + degree, 3) over [0, ``duration``]: one program (eagerly, one per operation)."""
-    spans = controls.shape[0] - degree
-    matrix = jnp.asarray(_spline.piece_matrix(spans, degree), controls.dtype)
+    ``controls`` (K + degree, 3) over [0, ``duration``], from :func:`jaxbeam._spline.piece_matrix` (K, degree+1,
+    K + degree) (an argument: a constant of that size would be folded into the program): one program (eagerly,
+    one per operation)."""
+    spans = matrix.shape[0]
     coeffs = jnp.einsum("kdm,mc->kdc", matrix, controls)
     knots = jnp.linspace(0.0, 1.0, spans + 1, dtype=controls.dtype) * duration
     return knots, coeffs, _piece_distances(knots, coeffs)
