@@ -161,7 +161,7 @@ def weighted_rows(lam, c, duration, table, basis: _spline.SplineBasis, limits):
     points, p = check_points(basis), basis.tau.size
     lam = np.asarray(lam, float).reshape(_kinds(limits), p, -1)
     lam = np.pad(lam, ((0, 0), (0, points.S.shape[0] - p), (0, 0))).reshape(-1)
-    return _weighted(jnp.asarray(lam), jnp.asarray(c), duration, table, points, TracedLimits.of(limits))
+    return _weighted(device_array(lam), device_array(c), duration, table, points, TracedLimits.of(limits))
 
 
 @quick_jit

@@ -25,7 +25,7 @@ import optax
 
 from jaxbeam import _augmented_lagrangian, _casadi_jax, _spline
 from jaxbeam._checks import describe, positive
-from jaxbeam._compile import loop_jit
+from jaxbeam._compile import device_array, loop_jit, quick_jit
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam._status import Status
 from jaxbeam.formation import Formation
@@ -79,6 +79,7 @@ class TrackingResult:
         return self.status.ok
 
 
+@quick_jit
 def _squared_distance(xy, track_xy):
     """Squared distance (N,) of points ``xy`` (N, 2) from the track's dense samples ``track_xy`` (P, 2)."""
     d2 = jnp.sum((xy[:, None, :] - track_xy[None, :, :]) ** 2, -1)
@@ -208,34 +209,33 @@ def fixed_time(
     spans, n_steps = count("spans", spans), count("n_steps", n_steps)
     t_min = optimal_profile.duration
     beta_f0 = initial_angles(formation, None)
-    track_xy = jnp.asarray(track.position(jnp.linspace(0.0, float(track.length), 1500)))
+    track_xy = track.position(np.linspace(0.0, float(track.length), 1500))
     if duration >= t_min:  # follow the track itself with the slowed time-optimal profile: zero tracking error
         motion = PathMotion(track, optimal_profile.retimed(duration))
         traj = rollout_steps(formation, motion, beta_f0, duration / n_steps, n_steps, RK4())
-        err = np.asarray(jnp.linalg.norm(traj.pose[:, :2] - track.position(traj.s), axis=-1))
+        err = np.linalg.norm(np.asarray(traj.pose)[:, :2] - np.asarray(track.position(traj.s)), axis=-1)
         raw = None
     else:
         tau = np.linspace(0.0, 1.0, 2 * n_steps + 1)
-        s = np.asarray(optimal_profile.at(jnp.asarray(tau * t_min))[0])  # the time-optimal path, squeezed into T
-        xy, psi, _ = track.at(jnp.asarray(s))
+        s = np.asarray(optimal_profile.at(device_array(tau * t_min))[0])  # the time-optimal path, squeezed into T
+        xy, psi, _ = track.at(s)
         target = np.concatenate([np.asarray(xy), np.unwrap(np.asarray(psi))[:, None]], 1)
         start, end = target[0], target[-1]
         basis = _spline.values(spans, tau, DEGREE)
         rhs = target - basis[:, :DEGREE] @ np.tile(start, (DEGREE, 1)) - basis[:, -DEGREE:] @ np.tile(end, (DEGREE, 1))
         free0 = np.linalg.lstsq(basis[:, DEGREE:-DEGREE], rhs, rcond=None)[0]
-        problem = _Problem(
-            formation, jnp.asarray(start), jnp.asarray(end), jnp.asarray(duration), track_xy, limits.traced(), n_steps
-        )
+        ends = (device_array(x) for x in (start, end, duration))
+        problem = _Problem(formation, *ends, track_xy, limits.traced(), n_steps)
         if backend == "casadi":
             free, raw = _solve_casadi(problem, free0, options)
         else:
             opts = {"outer": 8, "inner": 100, "lr": 0.003, **options}  # 8 x 150 measured no better
             outer, inner, lr = int(opts["outer"]), int(opts["inner"]), float(opts["lr"])
-            free = _solve_optax(problem, jnp.asarray(free0), outer, inner, lr)
+            free = _solve_optax(problem, device_array(free0), outer, inner, lr)
             raw = None
-        motion = problem.motion(jnp.asarray(free))
-        traj = problem.rollout(jnp.asarray(free))
-        err = np.sqrt(np.asarray(_squared_distance(traj.pose[:, :2], track_xy)))
+        motion = problem.motion(device_array(free))
+        traj = problem.rollout(device_array(free))
+        err = np.sqrt(np.asarray(_squared_distance(np.asarray(traj.pose)[:, :2], track_xy)))
     w, w_dot = np.asarray(traj.wheel_rates), np.asarray(traj.wheel_accel)
     ratios = [np.max(np.abs(w)) / limits.max_rate, np.max(np.abs(w_dot)) / limits.max_accel]
     if limits.max_speed is not None:
