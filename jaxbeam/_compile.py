@@ -65,6 +65,13 @@ def device_array(x, dtype=None) -> jax.Array:
     return jnp.asarray(x, dtype)
 
 
+def array_namespace(*arrays):
+    """``numpy`` when every one of ``arrays`` is concrete, ``jax.numpy`` when any is a tracer: set-up arithmetic
+    written once runs on the host for concrete values (no program compiled per operation and shape) and inside
+    a caller's trace otherwise. Wrap a NumPy result in :func:`device_array` to hand it back as a JAX array."""
+    return jnp if any(isinstance(x, jax.core.Tracer) for x in arrays) else np
+
+
 def top_level() -> bool:
     """True outside any trace. JAX accepts compiler options only on a top-level jit: a call from inside the
     caller's jit/vmap/grad is inlined into the caller's program, compiled with the caller's options.

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbeam._compile import bucket, device_array, quick_jit
+from jaxbeam._compile import array_namespace, bucket, device_array, quick_jit
 
 SHORTEST_PIECES = 8  # the smallest padded piece count (jaxbeam._compile.bucket: powers of two)
 
@@ -65,7 +65,7 @@ def padded(knots, *per_piece):
         return (knots, *per_piece)
 
     def repeat_last(x):
-        xp = jnp if isinstance(x, jax.core.Tracer) else np
+        xp = array_namespace(x)
         x = xp.asarray(x)
         tail = xp.repeat(xp.take(x, xp.asarray([-1]), axis=axis), extra, axis=axis)
         return device_array(xp.concatenate([x, tail], axis=axis))

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbeam._compile import device_array
+from jaxbeam._compile import array_namespace, device_array
 from jaxbeam._pytree import pytree_dataclass
 
 __all__ = ["Formation", "stack"]
@@ -176,6 +176,5 @@ def stack(formations: Sequence[Formation]) -> Formation:
 
 def _stacked(*xs):
     """The leaves stacked on a new leading axis; concrete ones by NumPy (no program compiled per shape)."""
-    if any(_is_traced(x) for x in xs):
-        return jnp.stack(xs)
-    return device_array(np.stack([np.asarray(x) for x in xs]))
+    xp = array_namespace(*xs)
+    return device_array(xp.stack([xp.asarray(x) for x in xs]))

@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam._checks import positive
-from jaxbeam._compile import bucket, device_array, quick_jit
+from jaxbeam._compile import array_namespace, bucket, device_array, quick_jit
 from jaxbeam._pytree import pytree_dataclass
 
 __all__ = [
@@ -110,7 +110,7 @@ class Track:
     @property
     def length(self):
         """Total arc length in metres: where the last real piece ends."""
-        xp = jnp if isinstance(self.s0, jax.core.Tracer) else np  # concrete: no program (_compile.device_array)
+        xp = array_namespace(self.s0, self.piece_length)  # concrete: NumPy, no program compiled
         s0, length = xp.asarray(self.s0), xp.asarray(self.piece_length)
         return device_array(xp.max(xp.where(xp.isfinite(s0), s0 + length, 0.0), axis=-1))
 
