@@ -52,11 +52,15 @@ def phase_plane(table, limits):
     cap = (limits.max_rate / jnp.maximum(jnp.max(jnp.abs(g), 1), tiny)) ** 2
     if limits.max_speed is not None:
         cap = jnp.minimum(cap, limits.max_speed**2)
-    lo_b, hi_b = jnp.zeros_like(cap), cap
-    for _ in range(24):  # the velocity-limit curve from the accelerations, below the rate cap
+
+    def bisect(_, bounds):  # the velocity-limit curve from the accelerations, below the rate cap
+        lo_b, hi_b = bounds
         mid = 0.5 * (lo_b + hi_b)
         ok = feasible(mid)
-        lo_b, hi_b = jnp.where(ok, mid, lo_b), jnp.where(ok, hi_b, mid)
+        return jnp.where(ok, mid, lo_b), jnp.where(ok, hi_b, mid)
+
+    # a loop, not 24 unrolled steps: traced and compiled once (the same iterates)
+    lo_b, _ = jax.lax.fori_loop(0, 24, bisect, (jnp.zeros_like(cap), cap))
     cap = jnp.where(feasible(cap), cap, lo_b)
     den = 1.0 - 2 * ds * drift
     step_limit = jnp.where(den > 0, 2 * ds * reach / jnp.where(den > 0, den, 1.0), jnp.inf)  # den ≤ 0: no bound
