@@ -468,8 +468,8 @@ def _table_pullback(spec: _TableSpec, kinds: int):
     """Jitted (formation, cotangents of the table's first ``kinds`` of g, g′, g″) → the formation's cotangent.
     Only the kinds a problem uses are differentiated (g″'s third-order jets would double the compile)."""
 
-    def gains(formation):
-        table = path_table(formation, spec.track, points=spec.table_points, beta_f0=spec.beta_f0)
+    def gains(formation):  # without a jerk limit the table's g'' is not needed, nor the rollout's jerks
+        table = path_table(formation, spec.track, points=spec.table_points, beta_f0=spec.beta_f0, jerk=kinds == 3)
         return (table.g, table.dg, table.ddg)[:kinds]
 
     return jax.jit(lambda formation, cts: jax.vjp(gains, formation)[1](cts)[0])

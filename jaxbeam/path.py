@@ -92,32 +92,38 @@ def unit_speed_profile(length) -> Profile:
     return Profile(jnp.stack([zero, length]), coeffs)
 
 
-def path_table(formation, track, *, points: int = 2001, beta_f0=None) -> PathTable:
+def path_table(formation, track, *, points: int = 2001, beta_f0=None, jerk: bool = True) -> PathTable:
     """β_f(s) and the wheel-rate gains g(s) = α̇/ṡ with g', g'' on ``points`` uniform stations along ``track``.
 
     Differentiable in the formation (e.g. w.r.t. ``hitch_offset``) and ``vmap``-able over formations; a batch
-    of formations (leading axis B on every field) gives a batch of tables.
+    of formations (leading axis B on every field) gives a batch of tables. ``jerk=False`` leaves g'' NaN (only a
+    jerk limit needs it): the rollout then takes one derivative fewer, and its program, forward and reverse,
+    compiles in about half the time.
     """
     if int(points) != points or points < 3:
         raise ValueError(f"points={points!r} must be an integer >= 3")
+    if not isinstance(jerk, bool | np.bool_):
+        raise ValueError(f"jerk={jerk!r} must be True (g, g', g'') or False (g, g'; g'' NaN)")
     last = track.n_pieces - 1  # concrete even under jit: where the last real piece ends
     length = float(track.piece_starts[last] + np.asarray(track.piece_length)[last])
     batched = jnp.ndim(formation.beam_length) == 1
     beta_f0 = initial_angles(formation, beta_f0)
     build = _tables if batched else _table
-    return build(formation, track, beta_f0, device_array(length, beta_f0.dtype), int(points) - 1)
+    return build(formation, track, beta_f0, device_array(length, beta_f0.dtype), int(points) - 1, 2 if jerk else 1)
 
 
-@quick_jit(static_argnames=("n_steps",))
-def _table(formation, track, beta_f0, length, n_steps):
-    """One compiled table builder per (shapes, n_steps), shared by every call (the optimiser's repeats, design
-    loops); batches go through :func:`_tables`, the same function vmapped."""
+@quick_jit(static_argnames=("n_steps", "order"))
+def _table(formation, track, beta_f0, length, n_steps, order):
+    """One compiled table builder per (shapes, n_steps, order), shared by every call (the optimiser's repeats,
+    design loops); batches go through :func:`_tables`, the same function vmapped. ``order`` 1 skips the jerks."""
     motion = PathMotion(track, unit_speed_profile(length))
-    traj = rollout_steps(formation, motion, beta_f0, length / n_steps, n_steps, resolve("rk4"))
+    traj = rollout_steps(formation, motion, beta_f0, length / n_steps, n_steps, resolve("rk4"), order=order)
     return PathTable(traj.s, traj.wheel_rates, traj.wheel_accel, traj.wheel_jerk, traj.beta_f)
 
 
-_tables = jax.jit(jax.vmap(_table.__wrapped__, in_axes=(0, None, None, None, None)), static_argnames=("n_steps",))
+_tables = jax.jit(
+    jax.vmap(_table.__wrapped__, in_axes=(0, None, None, None, None, None)), static_argnames=("n_steps", "order")
+)
 
 
 def toppra_lower_bound(table: PathTable, limits, *, grid: int = 500) -> float:

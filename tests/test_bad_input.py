@@ -10,6 +10,7 @@ import pytest
 
 import jaxbeam as jb
 from jaxbeam import tracking
+from jaxbeam.path import path_table
 
 F = jb.Formation()
 TRACK = jb.make_track([jb.Straight(0.5), jb.Corner(0.5, 1.0, 0.2)])
@@ -219,6 +220,8 @@ def _rows():
             "points_per_span",
         ),
         ("optimize table_points", lambda: opt.time_optimal(F, TRACK, L, table_points=2), ValueError, "table_points"),
+        ("path_table points", lambda: path_table(F, TRACK, points=2), ValueError, "points=2"),
+        ("path_table jerk", lambda: path_table(F, TRACK, jerk="no"), ValueError, "jerk='no'"),
         (
             "optimize knot placement",
             lambda: opt.time_optimal(F, TRACK, L, knot_placement="even"),

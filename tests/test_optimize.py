@@ -470,3 +470,11 @@ def test_casadi_gain_lookup_is_the_path_tables_interpolation(formation, track):
     for k, values in enumerate((table.g, table.dg, table.ddg)):
         expected = np.asarray(interpolate(linear_cells(values), ds, jnp.asarray(s))).reshape(s.size, 4)
         np.testing.assert_allclose(got[4 * k : 4 * (k + 1)].T, expected, rtol=1e-12, atol=1e-9)
+
+
+def test_path_table_without_jerk_equals_the_full_table_and_leaves_g2_nan(formation, track):
+    """``jerk=False`` (what duration_gradient differentiates without a jerk limit) is the same table, g'' aside."""
+    full, first = (path_table(formation, track, points=101, jerk=jerk) for jerk in (True, False))
+    for name in ("s", "g", "dg", "beta_f"):
+        np.testing.assert_allclose(getattr(first, name), getattr(full, name), rtol=1e-13, atol=1e-13, err_msg=name)
+    assert bool(jnp.all(jnp.isfinite(full.ddg))) and bool(jnp.all(jnp.isnan(first.ddg)))
