@@ -106,9 +106,12 @@ class TimeOptimalProblem:
     breaks: np.ndarray | None = None
 
     def table(self, formation: Formation | None = None) -> PathTable:
-        """The path table of ``formation`` (default: the problem's) on this track (differentiable in it)."""
+        """The path table of ``formation`` (default: the problem's) on this track (differentiable in it), with g''
+        only under a jerk limit (NaN without one: :func:`~jaxbeam.path.path_table`'s ``jerk=False``, whose rollout
+        compiles in about half the time)."""
         f = self.formation if formation is None else formation
-        return path_table(f, self.track, points=self.table_points, beta_f0=self.beta_f0)
+        jerk = self.limits.max_jerk is not None
+        return path_table(f, self.track, points=self.table_points, beta_f0=self.beta_f0, jerk=jerk)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
