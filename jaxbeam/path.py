@@ -30,8 +30,8 @@ __all__ = ["PathTable", "path_table", "toppra_lower_bound", "unit_speed_profile"
 
 @pytree_dataclass
 class PathTable:
-    """``s`` (K,) m; ``g``, ``dg``, ``ddg`` (K, n, 2): α̇/ṡ in rad/m and its first two s-derivatives;
-    ``beta_f`` (K, n) rad."""
+    """``s`` (K,) m; ``g``, ``dg``, ``ddg`` (K, n, 2): α̇/ṡ in rad/m and its first two s-derivatives (``ddg``
+    NaN in a table built with ``jerk=False``); ``beta_f`` (K, n) rad."""
 
     s: jax.Array
     g: jax.Array
