@@ -68,10 +68,31 @@ def short_course():
     return track, jb.speed_profile(track, 0.25, max_accel=0.2)
 
 
-# The longest units first, so that two workers finish together (longest-processing-time-first scheduling), with
-# notebook 04 just after test_tracking and test_optimize: it solves their problems on their shapes, whose
-# compilations the persistent cache then holds.
-_FIRST = ("test_tracking", "test_optimize", "test_notebook_runs[04", "test_cli", "test_notebook_runs[02")
+# The longest units first, so that two workers finish together (longest-processing-time-first scheduling), by
+# their measured times (s, one clean-clone run): test_manoeuvre 127, test_optimize 114, test_cli 87, notebook 04
+# 56, test_batch 57, test_tracking 55, notebook 05 38, test_control 38, test_docs 32, test_kinematics 30, notebook
+# 06 30, test_plot 29, test_rollout 27, test_track 25; every other unit takes under 16 s. Notebook 04 comes right
+# after test_tracking, so that it usually starts once test_tracking has ended: the notebook solves test_tracking's
+# problems on its shapes, whose compilations the persistent cache then holds (measured: cell 2 12.9 -> 8.3 s, and
+# cell 8 loads the tracking solve). This order holds only with pytest-xdist's --no-loadscope-reorder
+# (pyproject.toml's addopts): by default xdist hands out the units with the most tests first, which ran the
+# notebooks last and left one worker idle for the final 50 s.
+_FIRST = (  # a module, or a notebook test by the start of its id
+    "test_manoeuvre",
+    "test_optimize",
+    "test_cli",
+    "test_tracking",
+    "test_notebooks::test_notebook_runs[04",
+    "test_batch",
+    "test_notebooks::test_notebook_runs[05",
+    "test_control",
+    "test_docs",
+    "test_kinematics",
+    "test_notebooks::test_notebook_runs[06",
+    "test_plot",
+    "test_rollout",
+    "test_track",
+)
 
 
 def pytest_collection_modifyitems(config, items):
@@ -82,8 +103,11 @@ def pytest_collection_modifyitems(config, items):
         if item.module.__name__.rsplit(".", 1)[-1] != "test_notebooks":
             item.add_marker(pytest.mark.xdist_group(item.module.__name__))
 
-    def rank(item):
-        name = f"{item.module.__name__.rsplit('.', 1)[-1]}::{item.name}"
-        return next((i for i, key in enumerate(_FIRST) if key in name), len(_FIRST))
+    def rank(item):  # a module by its name (a substring would also match test names, e.g. test_cli's test_optimize_*)
+        module = item.module.__name__.rsplit(".", 1)[-1]
+        name = f"{module}::{item.name}"
+        return next(
+            (i for i, key in enumerate(_FIRST) if key == module or ("::" in key and name.startswith(key))), len(_FIRST)
+        )
 
     items.sort(key=rank)  # stable: collection order within a unit and among the rest
