@@ -97,8 +97,8 @@ def path_table(formation, track, *, points: int = 2001, beta_f0=None, jerk: bool
 
     Differentiable in the formation (e.g. w.r.t. ``hitch_offset``) and ``vmap``-able over formations; a batch
     of formations (leading axis B on every field) gives a batch of tables. ``jerk=False`` leaves g'' NaN (only a
-    jerk limit needs it): the rollout then takes one derivative fewer, and its program, forward and reverse,
-    compiles in about half the time.
+    jerk limit needs it): the rollout then takes one derivative fewer, so it compiles in about half the time (a
+    500-step rollout: 0.8 s against 1.6 s) and its gradient traces in under half (1.4 s against 3.3-3.5 s).
     """
     if int(points) != points or points < 3:
         raise ValueError(f"points={points!r} must be an integer >= 3")
