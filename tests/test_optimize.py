@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import jaxbeam as jb
-from jaxbeam import _casadi_backend
+from jaxbeam import _casadi_backend, _spline
 from jaxbeam import optimize as opt
 from jaxbeam._time_scaling import profile_violation, wheel_derivatives
 from jaxbeam.path import interpolate, linear_cells, path_table, toppra_lower_bound
@@ -465,11 +465,80 @@ def test_casadi_gain_lookup_is_the_path_tables_interpolation(formation, track):
     s = np.concatenate([rng.uniform(-0.2, float(track.length) + 0.2, 40), np.asarray(table.s[::10])])
     sym = ca.MX.sym("s", s.size)
     cells = ca.MX.sym("cells", 2 * 3 * 4 * (stations - 1))
-    lookup = ca.Function("lookup", [sym, cells], [_casadi_backend._gain_lookup(sym, cells, ds, stations, 12)])
-    got = np.asarray(lookup(s, _casadi_backend._cells(table, 3)))  # (kind × wheel rows, points)
+    rows = ca.MX.sym("rows", s.size)  # the table row looked up at each point, as the NLP's picked wheels are
+    gains = _casadi_backend._gain_lookup(sym, cells, ds, stations, [rows + r for r in range(12)], 12)
+    lookup = ca.Function("lookup", [sym, cells, rows], [ca.horzcat(*gains)])
+    got = np.asarray(lookup(s, _casadi_backend._cells(table, 3), np.zeros(s.size)))  # (points, kind × wheel rows)
     for k, values in enumerate((table.g, table.dg, table.ddg)):
         expected = np.asarray(interpolate(linear_cells(values), ds, jnp.asarray(s))).reshape(s.size, 4)
-        np.testing.assert_allclose(got[4 * k : 4 * (k + 1)].T, expected, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(got[:, 4 * k : 4 * (k + 1)], expected, rtol=1e-12, atol=1e-9)
+    shifted = np.asarray(lookup(s, _casadi_backend._cells(table, 3), np.full(s.size, 4.0)))  # row r + 4: g' of r
+    np.testing.assert_allclose(shifted[:, :8], got[:, 4:], rtol=1e-12, atol=1e-12)
+
+
+THREE = jb.Formation(beam_length=1.6, attach=[0.8, 0.1, -0.8])  # a middle robot: six wheels whose loads differ
+
+
+def test_casadi_keeps_the_rows_of_every_wheel_that_can_bind():
+    """The NLP's limit rows are the wheels that can bind: for any motion with ṡ ≥ 0 the largest |row| of the kept
+    wheels is every wheel's (the rate's exactly; the others' to the sampled directions), with far fewer rows."""
+    table = path_table(THREE, TIGHT, points=401)
+    values = _casadi_backend._values(table, 3)
+    binding = _casadi_backend._station_binding(values, 6, 3)  # (kind, station, wheel)
+    gains = values.reshape(3, 6, -1)
+    rng = np.random.default_rng(7)
+    at = rng.integers(0, gains.shape[2], 4000)
+    v, a, j = rng.uniform(0.0, 0.6, at.size), rng.normal(0.0, 3.0, at.size), rng.normal(0.0, 40.0, at.size)
+    rows = np.abs(np.stack(wheel_derivatives(*(k[:, at] for k in gains), v, a, j)))  # (kind, wheel, sample)
+    largest_kept = np.where(binding[:, at].transpose(0, 2, 1), rows, 0.0).max(1)
+    np.testing.assert_array_equal(largest_kept[0], rows[0].max(0))
+    np.testing.assert_array_less(rows[1:].max(1) * (1 - 1e-3), largest_kept[1:])
+    assert binding.sum(2).mean() < 3.0, "a wheel kept only where it can bind: on average under half of the six"
+    # a check point keeps what binds at any station from its neighbours' cells
+    ds, s = float(table.s[1] - table.s[0]), np.sort(rng.uniform(0.0, float(TIGHT.length), 50))
+    kept = _casadi_backend._binding_wheels(binding, ds, s)
+    cell = np.floor(s / ds).astype(int)
+    for i in range(s.size):
+        lo, hi = cell[max(i - 1, 0)], cell[min(i + 1, s.size - 1)] + 1
+        np.testing.assert_array_equal(kept[:, i], binding[:, lo : hi + 1].any(1))
+
+
+def test_casadi_wheel_rows_are_the_constraint_rows(formation, track, solved):
+    """The NumPy rows that pick the NLP's wheels are constraint_rows' (the JAX re-check's) at the same points."""
+    res = solved["casadi"]
+    problem, table = res.problem, res.problem.table()
+    basis = _spline.basis(np.asarray(problem.breaks), 3)
+    c, duration = np.asarray(res.coeffs), float(res.duration)
+    s = duration * basis.S @ c
+    limits = np.asarray([LIMITS.max_rate, LIMITS.max_accel])
+    rows = _casadi_backend._wheel_rows(
+        _casadi_backend._values(table, 2), float(table.s[1] - table.s[0]), s, c, duration, basis, limits
+    )
+    expected = np.asarray(opt.constraint_rows(c, duration, table, basis, LIMITS)).reshape(2, s.size, -1, 2)[..., 0]
+    np.testing.assert_allclose(rows, expected + 1.0, rtol=1e-10, atol=1e-10)
+
+
+def _first_wheel_only(values, wheels, kinds):
+    return np.broadcast_to(np.arange(wheels) == 0, (kinds, values.shape[1], wheels))
+
+
+@pytest.mark.parametrize("kept", ["binding", "first wheel"])
+def test_casadi_on_the_binding_rows_reaches_the_every_wheel_optimum(monkeypatch, kept):
+    """Solving on the rows of the wheels that can bind gives the optimum of every wheel's rows, and so does a
+    start that keeps too few (one wheel everywhere): the re-check adds each wheel that exceeds its limit."""
+
+    def solve():
+        return opt.time_optimal(THREE, TIGHT, LIMITS, backend="casadi", spans=40)
+
+    monkeypatch.setattr(_casadi_backend, "_binding_wheels", lambda b, ds, s: np.ones((b.shape[0], s.size, 6), bool))
+    every = solve()
+    monkeypatch.undo()
+    if kept == "first wheel":
+        monkeypatch.setattr(_casadi_backend, "_station_binding", _first_wheel_only)
+    got = solve()
+    assert every.status is got.status is opt.Status.CONVERGED
+    assert float(got.max_violation) <= 1e-9
+    np.testing.assert_allclose(float(got.duration), float(every.duration), rtol=1e-5)
 
 
 def test_path_table_without_jerk_equals_the_full_table_and_leaves_g2_nan(formation, track):
