@@ -88,7 +88,7 @@ ADAPT_WIDTH = 0.1  # their spread around each jump, in uniform spans (the std of
 _BINS_PER_SPAN = 16  # resolution, a span, of the knot density
 
 
-def adaptive_breaks(table, limits, spans: int):
+def adaptive_breaks(table, limits, spans: int, plan=None):
     """Spline breaks (spans + 1,) in τ placed where the time-optimal profile switches between limits.
 
     Without a jerk bound the fastest profile is bang–bang in the path acceleration s̈: it jumps wherever the
@@ -102,9 +102,10 @@ def adaptive_breaks(table, limits, spans: int):
 
     Args:
         table: the path table. limits: ``TracedLimits`` (rate and acceleration; a jerk limit is not in the plan).
-        spans: spline spans (static).
+        spans: spline spans (static). plan: :func:`phase_plane` (stations,) under ``limits``, when the caller
+            has it (computed here otherwise).
     """
-    b = phase_plane(table, limits)
+    b = phase_plane(table, limits) if plan is None else plan
     ds, tiny = table.s[1] - table.s[0], 1e-9
     speed = jnp.sqrt(b)
     zero = jnp.zeros((1,), b.dtype)
@@ -130,11 +131,11 @@ def adaptive_breaks(table, limits, spans: int):
     return jnp.where(ok, breaks, uniform)
 
 
-def phase_plane_guess(table, limits, breaks):
-    """Speed shape c (M,) (mean 1) on the spline's ``breaks`` (spans + 1,): :func:`phase_plane` delayed by SHIFT
-    end spans at each end and sampled at the spline's Greville points."""
+def phase_plane_guess(table, plan, breaks):
+    """Speed shape c (M,) (mean 1) on the spline's ``breaks`` (spans + 1,): the :func:`phase_plane` profile
+    ``plan`` (stations,) delayed by SHIFT end spans at each end and sampled at the spline's Greville points."""
     ds, tiny = table.s[1] - table.s[0], 1e-9
-    speed = jnp.sqrt(phase_plane(table, limits))
+    speed = jnp.sqrt(plan)
     zero = jnp.zeros((), speed.dtype)
     t = jnp.concatenate([zero[None], jnp.cumsum(2 * ds / jnp.maximum(speed[1:] + speed[:-1], tiny))])
     # the spline's first and last three coefficients are pinned at 0 (C2 rest), so it leaves rest about
@@ -145,23 +146,29 @@ def phase_plane_guess(table, limits, breaks):
     return c / jnp.mean(c)
 
 
-def best_start(table, gains: Gains, limits: TracedLimits, breaks, dense: _spline.LocalBasis, length):
+def start_plans(table, limits: TracedLimits):
+    """The :func:`phase_plane` profiles (scales, stations) that :func:`best_start` picks from, planned with the
+    acceleration limit scaled by ACCEL_SCALES (JERK_ACCEL_SCALES under a jerk limit); the first scale is 1."""
+    scales = ACCEL_SCALES if limits.max_jerk is None else JERK_ACCEL_SCALES
+    return jax.vmap(lambda k: phase_plane(table, limits._replace(max_accel=limits.max_accel * k)))(jnp.asarray(scales))
+
+
+def best_start(table, gains: Gains, limits: TracedLimits, breaks, dense: _spline.LocalBasis, length, plans=None):
     """The phase-plane start with the least exactly time-scaled duration (on ``dense``) among versions planned
-    with reduced acceleration limits (ACCEL_SCALES, or JERK_ACCEL_SCALES under a jerk limit): c (M,), mean 1.
+    with reduced acceleration limits (:func:`start_plans`): c (M,), mean 1.
 
     Args:
         table: the path table. gains: its :class:`~jaxbeam._time_scaling.Gains`. limits: traced limits.
         breaks: the spline's breaks (spans + 1,). dense: the span-local grid on them that the durations are
-            compared on. length: track length, m.
+            compared on. length: track length, m. plans: :func:`start_plans`, when the caller has them.
     """
 
-    def candidate(scale):
-        c = phase_plane_guess(table, limits._replace(max_accel=limits.max_accel * scale), breaks)
+    def candidate(plan):
+        c = phase_plane_guess(table, plan, breaks)
         duration, logs = log_slowdowns(c, gains, dense, limits, length)
         return c, jnp.log(duration) + jnp.max(logs)
 
-    scales = ACCEL_SCALES if limits.max_jerk is None else JERK_ACCEL_SCALES
-    cands, values = jax.vmap(candidate)(jnp.asarray(scales))
+    cands, values = jax.vmap(candidate)(start_plans(table, limits) if plans is None else plans)
     return cands[jnp.argmin(values)]
 
 
@@ -187,9 +194,13 @@ def breaks_for(table, limits, spans: int, adaptive: bool, given=None):
 
 @quick_jit(static_argnames=("spans", "adaptive"))
 def _placed_start(table, limits, length, spans, adaptive, given):
-    breaks = breaks_for(table, limits, spans, adaptive, given)
+    plans = start_plans(table, limits)  # once: the adaptive breaks' plan is the first (scale 1)
+    if adaptive and adapts(limits):
+        breaks = adaptive_breaks(table, limits, spans, plan=plans[0])
+    else:
+        breaks = breaks_for(table, limits, spans, adaptive, given)
     gains = Gains.of(table, limits.max_jerk is not None)
-    return breaks, best_start(table, gains, limits, breaks, _spline.local_basis(breaks, 10), length)
+    return breaks, best_start(table, gains, limits, breaks, _spline.local_basis(breaks, 10), length, plans)
 
 
 def casadi_start(table, limits, spans: int, placement):
