@@ -167,7 +167,7 @@ def _station_binding(values, wheels, kinds):
 
 def _binding_wheels(binding, ds, s):
     """The (kind, point, wheel) mask of the wheels that can bind at check points at path positions ``s`` (P,),
-    ascending: those of :func:`_station_binding` at any station from the previous point's cell to the next
+    in τ order: those of :func:`_station_binding` at any station from the previous point's cell to the next
     point's (a point moves as the solve shifts the motion; a wheel that binds farther off is added by the
     re-check, :func:`solve`)."""
     stations = binding.shape[1]

@@ -178,27 +178,25 @@ def adapts(limits) -> bool:
     return limits.max_jerk is None
 
 
-def breaks_for(table, limits, spans: int, adaptive: bool, given=None):
+def breaks_for(table, limits, spans: int, adaptive: bool, given=None, plan=None):
     """The spline's breaks (spans + 1,): :func:`adaptive_breaks` when ``adaptive``, else ``given`` (a user's
     breaks, or uniform ones when ``None``); JAX, traceable (the optax backend places a batch's in one vmapped
-    program before spreading the batch over devices).
+    program before spreading the batch over devices). ``plan``: :func:`phase_plane` under ``limits``, when the
+    caller has it.
 
     Under a jerk limit adaptive breaks are uniform: s̈ may then change only at max_jerk, so the optimum has no
     jumps to resolve, and spans shrunk around the phase plane's jumps (which ignores the jerk limit) made the
     optax solve's jerk rows ill-conditioned (durations 30-60% longer, measured on two tracks)."""
     uniform = jnp.asarray(_spline.uniform_breaks(spans), table.s.dtype)
     if adaptive and adapts(limits):
-        return adaptive_breaks(table, limits, spans)
+        return adaptive_breaks(table, limits, spans, plan)
     return uniform if given is None or adaptive else jnp.asarray(given, table.s.dtype)
 
 
 @quick_jit(static_argnames=("spans", "adaptive"))
 def _placed_start(table, limits, length, spans, adaptive, given):
     plans = start_plans(table, limits)  # once: the adaptive breaks' plan is the first (scale 1)
-    if adaptive and adapts(limits):
-        breaks = adaptive_breaks(table, limits, spans, plan=plans[0])
-    else:
-        breaks = breaks_for(table, limits, spans, adaptive, given)
+    breaks = breaks_for(table, limits, spans, adaptive, given, plan=plans[0])
     gains = Gains.of(table, limits.max_jerk is not None)
     return breaks, best_start(table, gains, limits, breaks, _spline.local_basis(breaks, 10), length, plans)
 
