@@ -522,21 +522,29 @@ def _first_wheel_only(values, wheels, kinds):
     return np.broadcast_to(np.arange(wheels) == 0, (kinds, values.shape[1], wheels))
 
 
+@pytest.fixture(scope="module")
+def every_wheel(formation, track):
+    """The same solve as ``solved["casadi"]`` with every wheel's rows at every check point (the NLP before the
+    binding wheels were picked)."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(_casadi_backend, "_binding_wheels", lambda b, ds, s: np.ones((b.shape[0], s.size, 4), bool))
+        return opt.time_optimal(formation, track, LIMITS, backend="casadi", spans=N)
+
+
 @pytest.mark.parametrize("kept", ["binding", "first wheel"])
-def test_casadi_on_the_binding_rows_reaches_the_every_wheel_optimum(monkeypatch, formation, track, solved, kept):
+def test_casadi_on_the_binding_rows_reaches_the_every_wheel_optimum(
+    monkeypatch, formation, track, solved, every_wheel, kept
+):
     """Solving on the rows of the wheels that can bind gives the optimum of every wheel's rows, and so does a
     start that keeps too few (one wheel everywhere): the re-check adds each wheel that exceeds its limit."""
-    monkeypatch.setattr(_casadi_backend, "_binding_wheels", lambda b, ds, s: np.ones((b.shape[0], s.size, 4), bool))
-    every = opt.time_optimal(formation, track, LIMITS, backend="casadi", spans=N)
-    monkeypatch.undo()
     if kept == "first wheel":
         monkeypatch.setattr(_casadi_backend, "_station_binding", _first_wheel_only)
-    got = (
-        opt.time_optimal(formation, track, LIMITS, backend="casadi", spans=N) if kept != "binding" else solved["casadi"]
-    )
-    assert every.status is got.status is opt.Status.CONVERGED
+        got = opt.time_optimal(formation, track, LIMITS, backend="casadi", spans=N)
+    else:
+        got = solved["casadi"]
+    assert every_wheel.status is got.status is opt.Status.CONVERGED
     assert float(got.max_violation) <= 1e-9
-    np.testing.assert_allclose(float(got.duration), float(every.duration), rtol=1e-6)
+    np.testing.assert_allclose(float(got.duration), float(every_wheel.duration), rtol=1e-6)
 
 
 def test_path_table_without_jerk_equals_the_full_table_and_leaves_g2_nan(formation, track):
