@@ -7,17 +7,21 @@ O(dt^order)). Stages at the same time get the same ``t`` object, so ``fn`` may s
 Each also has its Butcher ``tableau`` (a, b, c): :func:`scanned_step` runs the same method as a ``lax.scan`` over
 its stages, so that ``fn`` is compiled once per step instead of once per stage: what a step map that is
 differentiated (``jax.jacfwd`` of the control plant) needs, where the unrolled stages cost 5× the compile time.
+:func:`tableau_step` runs it unrolled with the stages numbered, for a caller that evaluates what depends on time at
+every stage time of a step at once (the rollout's motion: one vectorised evaluation instead of one per stage time).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import inspect
+import operator
 
 import jax
 import jax.numpy as jnp
 
-__all__ = ["RK4", "Euler", "Heun", "resolve", "scanned_step"]
+__all__ = ["RK4", "Euler", "Heun", "explicit_tableau", "resolve", "scanned_step", "tableau_step"]
 
 
 def _axpy(a, x, y):
@@ -82,6 +86,50 @@ def scanned_step(integrator, fn, t, y, dt, first=None):
         k = k.at[0].set(first)
     k, _ = jax.lax.scan(stage, k, jnp.arange(0 if first is None else 1, b.shape[0]))
     return y + dt * (b @ k)
+
+
+def explicit_tableau(integrator):
+    """The Butcher tableau ``(a, b, c)`` of an explicit Runge–Kutta ``integrator`` whose first stage is at the step's
+    start (c_0 = 0 and ``a`` strictly lower triangular), as nested tuples of Python floats; None for an integrator
+    without one (a user's with ``step`` only), which callers then run by its ``step``."""
+    tableau = getattr(integrator, "tableau", None)
+    if tableau is None:
+        return None
+    a, b, c = (tuple(part) for part in tableau)
+    a = tuple(tuple(float(x) for x in row) for row in a)
+    explicit = len(a) == len(b) == len(c) and all(len(row) == len(b) and not any(row[i:]) for i, row in enumerate(a))
+    return (a, tuple(float(x) for x in b), tuple(float(x) for x in c)) if explicit and c[0] == 0 else None
+
+
+def tableau_step(tableau, fn, y, dt, first):
+    """One step of the explicit Runge–Kutta method of ``tableau`` (:func:`explicit_tableau`), its stages unrolled,
+    for a pytree state ``y``: the same method as the integrator's ``step`` up to round-off.
+
+    Args:
+        tableau: ``(a, b, c)`` of Python floats. fn: ``fn(i, y_i) -> dy/dt`` at stage i ≥ 1, whose time
+            t + c_i·dt the caller knows from ``c`` (so it can evaluate whatever depends on time for every stage
+            at once, before the step). y: the state at t. dt: the step. first: ``fn`` at stage 0 (t, ``y``).
+
+    Returns:
+        The state at t + dt. Zero coefficients add nothing to the program.
+    """
+    a, b, _ = tableau
+
+    def combine(weights, ks):  # y + dt · Σ_j w_j k_j over the nonzero weights
+        terms = [(w, k) for w, k in zip(weights, ks, strict=True) if w]
+        if not terms:
+            return y
+
+        def weighted_sum(*leaves):
+            scaled = [leaf if w == 1 else w * leaf for (w, _), leaf in zip(terms, leaves, strict=True)]
+            return functools.reduce(operator.add, scaled)
+
+        return _axpy(dt, jax.tree.map(weighted_sum, *(k for _, k in terms)), y)
+
+    ks = [first]
+    for i in range(1, len(b)):
+        ks.append(fn(i, combine(a[i][:i], ks)))
+    return combine(b, ks)
 
 
 def step(integrator, fn, t, y, dt, first):

@@ -130,27 +130,49 @@ def _ik_source(formation, motion, beta_f0, dt, integrator, order):
     """(y0, advance): the IK flow as a source of samples; ``order`` 2 computes jerks, 1 leaves them NaN.
 
     ``advance(y, k) -> (y_next, sample_k)``: the sample at t = k·dt from the state y there, and the state one
-    integrator step later. The sample's IK rates are the integrator's first stage, and stages at one time share
-    one evaluation of the motion (RK4's two midpoint stages).
+    integrator step later. The sample's IK rates are the integrator's first stage. For an explicit Runge–Kutta
+    integrator (:func:`~jaxbeam.integrators.explicit_tableau`: the built-in ones) the motion is evaluated once a
+    step, vectorised over the step's distinct stage times (t, t + dt/2, t + dt for RK4): one copy of the track's
+    and profile's arithmetic in the compiled loop instead of one per stage time (the paper's rollout with jerks
+    compiled ~11 200 HLO lines instead of ~14 500). Any other integrator's stages share one evaluation of the
+    motion per distinct stage time.
     """
+    tableau = integrators.explicit_tableau(integrator)
+    if tableau is not None:
+        fractions = sorted(set(tableau[2]))  # the distinct stage times, in steps; 0 (the sample's) first
+        row_of_stage = [fractions.index(c) for c in tableau[2]]
+
+    def ik_rates(pose, beta_f, twist):
+        w, bd = inverse_kinematics(formation, pose, beta_f, twist)
+        return bd, w
 
     def advance(y, k):
         t = k * dt
         beta_f, alpha = y
         s, speed = motion.progress(t)
-        jet = motion.derivatives(t, order + 1)
+        if tableau is None:
+            jet = motion.derivatives(t, order + 1)
+        else:  # every stage time's pose and twist, and above them the sample's (row 0) derivatives
+            jets = motion.derivatives(t + dt * np.asarray(fractions, t.dtype), order + 1)
+            jet = tuple(x[0] for x in jets)
         w, bd, w_dot, w_ddot = _ik_rates_and_derivatives(formation, jet, beta_f, order)
         if w_ddot is None:
             w_ddot = jnp.full_like(w, jnp.nan)
         sample = Trajectory(t, s, speed, jet[0], jet[1], beta_f, bd, alpha, w, w_dot, w_ddot)
+        if tableau is not None:
+
+            def stage(i, y):
+                row = row_of_stage[i]
+                return ik_rates(jets[0][row], y[0], jets[1][row])
+
+            return integrators.tableau_step(tableau, stage, y, dt, (bd, w)), sample
         poses = {}  # the motion at each stage time, by the identity of the (traced) time the integrator passes
 
         def deriv(tau, y):
             if id(tau) not in poses:
                 poses[id(tau)] = (tau, motion.pose_twist(tau))
             pose, twist = poses[id(tau)][1]
-            w, bd = inverse_kinematics(formation, pose, y[0], twist)
-            return bd, w
+            return ik_rates(pose, y[0], twist)
 
         return integrators.step(integrator, deriv, t, y, dt, (bd, w)), sample
 

@@ -97,6 +97,23 @@ def test_lower_order_integrators_converge_slower(short_course):
     assert drift["euler"] > 100 * drift["rk4"]
 
 
+def test_motion_evaluated_once_a_step_is_the_integrators_step(short_course):
+    """A built-in integrator runs from its tableau with the motion evaluated once a step at all its stage times; a
+    user's integrator with only a ``step`` (the same method) is run by that step, the motion evaluated per stage
+    time. The two are the same rollout to round-off: a stage given another stage time's pose or twist is not."""
+    track, prof = short_course
+    f = jb.Formation(hitch_offset=0.15)
+
+    class StepOnly:
+        def step(self, fn, t, y, dt):
+            return jb.RK4().step(fn, t, y, dt)
+
+    a = jb.simulate(f, track, prof, 0.05)
+    b = jb.simulate(f, track, prof, 0.05, integrator=StepOnly())
+    for field in ("beta_f", "wheel_angles", "wheel_rates", "wheel_accel", "wheel_jerk"):
+        np.testing.assert_allclose(getattr(a, field), getattr(b, field), rtol=0, atol=1e-11, err_msg=field)
+
+
 def test_second_call_does_not_recompile(course, paper_run):
     track, prof = course
     before = rollout_steps._cache_size()
