@@ -16,10 +16,10 @@ and the IPOPT callbacks of :mod:`jaxbeam._casadi_jax` (whose Jacobians the manoe
 well). On the README's manoeuvre example (fresh process, empty cache, 2-core CPU, XLA's default flags otherwise,
 with the untangling then still by Adam) XLA's compile fell from 106.8 s to 67.8 s and the whole call from 165.5 s
 to 119.6 s, with the same run time and the same duration to 1e-8 (with level 0 as well the run time grew by half).
-:func:`jaxbeam.sweep`'s batch, the Monte Carlo and the optax loop over more than ``_optax_backend.QUICK_BATCH``
-formations keep XLA's defaults (a 4096-formation sweep ran 19.4–22.9 s with the classic emitters against
-21.3–21.7 s: no clear gain to trade for the million-formation benchmark), as does any call from inside a trace,
-compiled with the caller's options. The options name XLA debug flags that other backends ignore.
+:func:`jaxbeam.sweep`'s batch, the Monte Carlo and the optax backend's programs over more than :data:`QUICK_BATCH`
+formations (:func:`batch_jit`) keep XLA's defaults (a 4096-formation sweep ran 19.4–22.9 s with the classic
+emitters against 21.3–21.7 s: no clear gain to trade for the million-formation benchmark), as does any call from
+inside a trace, compiled with the caller's options. The options name XLA debug flags that other backends ignore.
 
 Eager JAX compiles every operation it runs outside a trace as a program of its own, once per shape and dtype
 (10–80 ms each on a 2-core CPU, lowered again in every process even when the persistent cache holds it), and an
@@ -103,6 +103,40 @@ def loop_jit(fun=None, **jit_kwargs):
     """:func:`quick_jit` with :data:`LOOP_COMPILE`: for programs that run long enough for LLVM's optimisation to
     pay (the manoeuvre's augmented Lagrangian through the rollout, its IPOPT callbacks)."""
     return quick_jit(fun, options=LOOP_COMPILE, **jit_kwargs)
+
+
+QUICK_BATCH = 8  # a batch of up to this many rows compiles with QUICK_COMPILE (see batch_jit)
+
+
+def batch_jit(fun=None, **jit_kwargs):
+    """``jax.jit`` whose top-level program is compiled with :data:`QUICK_COMPILE` for a batch of at most
+    :data:`QUICK_BATCH` rows (the leading axis of the first argument's first leaf) and with XLA's defaults for a
+    larger one; plain ``jax.jit`` (inlined) inside a trace. Usable as ``@batch_jit`` or
+    ``@batch_jit(static_argnames=...)``, with ``lower`` (the quick program's), ``_cache_size`` and ``__wrapped__``.
+
+    A few formations are latency-bound (the compile is most of the first call) and a batch throughput-bound. The
+    optax backend's loop (one formation's first solve compiled 7.0 s and ran 0.2 s with XLA's defaults; the quick
+    options save ~3 s of that compile and cost up to ~1.8× the run time) and, around it, the batch's knot
+    placement and profile samples (64 formations at 200 spans, 2-core CPU: 110 ms and 60 ms a call with the quick
+    options, 46 ms and 18 ms with XLA's defaults).
+    """
+    if fun is None:
+        return functools.partial(batch_jit, **jit_kwargs)
+    quick = jax.jit(fun, compiler_options=QUICK_COMPILE, **jit_kwargs)
+    default = jax.jit(fun, **jit_kwargs)
+
+    @functools.wraps(fun)
+    def call(*args, **kwargs):
+        if not top_level():
+            return default(*args, **kwargs)
+        leaves = jax.tree.leaves(args[0])
+        rows = np.shape(leaves[0])[0] if leaves and np.ndim(leaves[0]) else 1
+        return (quick if rows <= QUICK_BATCH else default)(*args, **kwargs)
+
+    call.lower = quick.lower
+    call.quick, call.default = quick, default  # the two top-level programs (tests count their compiles)
+    call._cache_size = lambda: quick._cache_size() + default._cache_size()
+    return call
 
 
 def bucket(n: int, shortest: int, per_octave: int = 1) -> int:

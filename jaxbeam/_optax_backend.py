@@ -30,7 +30,7 @@ import numpy as np
 import optax
 
 from jaxbeam import _spline
-from jaxbeam._compile import QUICK_COMPILE, device_array, quick_jit
+from jaxbeam._compile import batch_jit, device_array
 from jaxbeam._devices import shard_map, spread
 from jaxbeam._phase_plane import best_start, breaks_for
 from jaxbeam._status import Status
@@ -174,14 +174,8 @@ def _solve_batch(tables, splines, scalars, limits, *, active, patience, pps, ann
     return sharded(tables, splines, scalars, limits)
 
 
-QUICK_BATCH = 8  # batches up to this size compile with QUICK_COMPILE (see _SOLVERS)
-# The loop is throughput-bound for a large batch (XLA's defaults), latency-bound for a few formations: one
-# formation's first solve compiled 7.0 s and ran 0.2 s with XLA's defaults on a 2-core CPU; QUICK_COMPILE saves ~3 s
-# of that compile and costs up to ~1.8x the run time, which is the better trade up to ~QUICK_BATCH formations.
-_SOLVERS = {
-    quick: jax.jit(_solve_batch, static_argnames=_STATIC, **({"compiler_options": QUICK_COMPILE} if quick else {}))
-    for quick in (False, True)
-}
+# one formation's loop compiles with QUICK_COMPILE, a batch's with XLA's defaults (jaxbeam._compile.batch_jit)
+_solver = batch_jit(_solve_batch, static_argnames=_STATIC)
 
 
 def _check_options(opts):
@@ -239,7 +233,7 @@ def resolve_options(options, limits, points_per_span, adaptive: bool = True) -> 
     return opts
 
 
-@quick_jit(static_argnames=("spans", "adaptive"))
+@batch_jit(static_argnames=("spans", "adaptive"))
 def _placed(tables, limits, given, *, spans, adaptive):
     """Per formation the breaks (placed, or the ``given`` ones) and their span polynomials, (B, spans + 1) and
     (B, spans, 4, 4): computed on the whole batch before it is spread over devices, so that a formation's spline
@@ -264,7 +258,7 @@ def solve(tables, spans, length, limits, opts, points_per_span, placement):
     adaptive = isinstance(placement, str) and placement == "adaptive"
     splines = _placed(tables, TracedLimits.of(limits), given, spans=int(spans), adaptive=adaptive)
     (tables, splines), mesh, count = spread((tables, splines))
-    out = _SOLVERS[batch <= QUICK_BATCH](
+    out = _solver(
         tables,
         splines,
         (

@@ -33,7 +33,7 @@ import numpy as np
 
 from jaxbeam import _casadi_backend, _optax_backend, _spline, manoeuvre, tracking
 from jaxbeam._checks import positive
-from jaxbeam._compile import device_array, quick_jit
+from jaxbeam._compile import batch_jit, device_array
 from jaxbeam._phase_plane import adapts, casadi_start, initial_guess
 from jaxbeam._status import Status
 from jaxbeam._time_scaling import (
@@ -366,7 +366,7 @@ def _solve_optax(problem, table, opts, report):
     return OptimizeResult(*fields, "optax", int(iters[0]), elapsed, problem)
 
 
-@quick_jit
+@batch_jit
 def _profile_samples(prof, t):
     return jax.vmap(lambda p, ti: p.at(ti)[:2])(prof, t)
 

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxbeam._compile import device_array
+from jaxbeam._compile import QUICK_BATCH, batch_jit, device_array
 
 VALUES = [np.arange(3.0), np.arange(3), np.float32([1, 2]), 1.0, 2, True, np.float64(1.5), np.zeros((2, 2), bool)]
 
@@ -21,6 +21,20 @@ def test_device_array_is_jnp_asarray(value, dtype):
     assert isinstance(got, jax.Array)
     assert (got.dtype, got.weak_type, got.shape) == (want.dtype, want.weak_type, want.shape)
     np.testing.assert_array_equal(got, want)
+
+
+def test_batch_jit_compiles_a_few_rows_quickly_and_a_batch_with_xlas_defaults():
+    """The leading axis of the first argument's first leaf picks the program; inside a trace it is inlined."""
+    double = batch_jit(lambda tree, scale: jax.tree.map(lambda x: scale * x, tree))
+    for rows in (1, QUICK_BATCH, QUICK_BATCH + 1, 4 * QUICK_BATCH):
+        tree = {"a": np.arange(rows * 3.0).reshape(rows, 3), "b": np.ones(rows)}
+        np.testing.assert_array_equal(double(tree, 2.0)["a"], 2 * tree["a"])
+    assert (double.quick._cache_size(), double.default._cache_size()) == (2, 2)  # one program per shape
+    np.testing.assert_array_equal(double(1.5, 2.0), 3.0)  # a scalar is one row
+    assert double.quick._cache_size() == 3
+    inlined = jax.jit(lambda x: double({"a": x}, 3.0)["a"])(jnp.ones((2 * QUICK_BATCH, 2)))
+    np.testing.assert_array_equal(inlined, 3.0)
+    assert (double.quick._cache_size(), double.default._cache_size()) == (3, 2)  # inlined: no program of its own
 
 
 def test_device_array_passes_arrays_and_tracers_to_jnp_asarray():
