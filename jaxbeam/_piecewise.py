@@ -21,6 +21,7 @@ import numpy as np
 from jaxbeam._compile import array_namespace, bucket, device_array, quick_jit
 
 SHORTEST_PIECES = 8  # the smallest padded piece count (jaxbeam._compile.bucket: powers of two)
+COMPARE_ALL_MAX = 1 << 14  # times × knots up to which piece_index compares every time with every knot
 
 
 def end_time(knots, what: str) -> float:
@@ -44,8 +45,12 @@ def piece_index(knots, t):
     starts before the end, so the zero-length pieces of :func:`padded` are never chosen (that last piece is found
     at run time only where the piece count is a bucket size; elsewhere it is the last, known when tracing, so the
     programs of unpadded pieces are what they were: a one-piece profile's index folds to 0). By comparison with
-    every knot: a few dozen knots cost less than a binary-search loop, and compile faster."""
-    k = jnp.searchsorted(knots, t, side="right", method="compare_all") - 1
+    every knot while times × knots ≤ :data:`COMPARE_ALL_MAX` (a rollout's few times, a few dozen knots: cheaper
+    than a binary-search loop, and faster to compile), by binary search beyond (a profile of 200 spans sampled at
+    2 001 times: 400 000 comparisons against 11 steps of a search; the same index either way)."""
+    comparisons = knots.shape[0] * max(int(np.prod(jnp.shape(t))), 1)
+    method = "compare_all" if comparisons <= COMPARE_ALL_MAX else "scan"
+    k = jnp.searchsorted(knots, t, side="right", method=method) - 1
     pieces = knots.shape[0] - 1
     last = pieces - 1  # static: only a bucket's size can hold padded pieces, and XLA folds what it can about k
     if pieces == bucket(pieces, SHORTEST_PIECES):

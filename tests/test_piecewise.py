@@ -1,0 +1,46 @@
+"""jaxbeam._piecewise: the piece index by comparison with every knot and by binary search, and the evaluation
+on either side of the switch between them."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxbeam._piecewise import COMPARE_ALL_MAX, evaluate, padded, piece_index
+
+
+def _reference_index(knots, t):
+    """NumPy's: the last knot ≤ t, clamped to the first piece and to the last piece that starts before the end."""
+    k = np.searchsorted(knots, t, side="right") - 1
+    last = max(int(np.sum(knots[:-1] < knots[-1])) - 1, 0)
+    return np.clip(k, 0, last)
+
+
+@pytest.mark.parametrize("pieces", [5, 8, 200])
+def test_piece_index_is_the_same_by_comparison_and_by_binary_search(pieces):
+    """Few times or few knots compare with every knot, many times against many knots search: the index is
+    NumPy's either way, at the knots themselves, outside the range and on the zero-length padded pieces."""
+    rng = np.random.default_rng(pieces)
+    knots = np.concatenate([[0.0], np.cumsum(rng.uniform(0.1, 1.0, pieces))])
+    padded_knots = np.asarray(padded(knots, np.zeros((pieces, 2)))[0])
+    for k in (knots, padded_knots):
+        inside = np.sort(rng.uniform(-0.5, k[-1] + 0.5, 3000))
+        times = np.concatenate([inside, k, [k[-1]] * 3])  # every knot, and the end again
+        few = times[: max(1, COMPARE_ALL_MAX // k.size // 2)]  # below the switch: compared with every knot
+        assert few.size * k.size <= COMPARE_ALL_MAX < times.size * k.size
+        grid = times[: times.size // 2 * 2].reshape(2, -1)  # any shape of times
+        for t in (few, times, grid):
+            np.testing.assert_array_equal(piece_index(jnp.asarray(k), jnp.asarray(t)), _reference_index(k, t))
+
+
+def test_evaluation_on_either_side_of_the_switch_is_the_same():
+    """A profile sampled at few times (compared with every knot) and at many (searched) gives the same values."""
+    rng = np.random.default_rng(3)
+    knots = np.concatenate([[0.0], np.cumsum(rng.uniform(0.1, 1.0, 300))])
+    coeffs = rng.normal(size=(300, 5))
+    t = np.sort(rng.uniform(0.0, knots[-1], 2000))
+    many = evaluate(jnp.asarray(knots), jnp.asarray(coeffs), jnp.asarray(t), 3)
+    assert t.size * knots.size > COMPARE_ALL_MAX >= 20 * knots.size
+    for i in range(0, t.size, 100):
+        few = evaluate(jnp.asarray(knots), jnp.asarray(coeffs), jnp.asarray(t[i : i + 20]), 3)
+        for a, b in zip(few, many, strict=True):
+            np.testing.assert_array_equal(a, b[i : i + 20])
