@@ -14,7 +14,15 @@ given breaks always; adaptive breaks are placed per problem, so there a solver i
 The limits are semi-infinite (they must hold at every τ), so the check points are refined by an exchange
 method: after each solve the limits are re-checked on the final re-check's points (10 a span, more on coarse
 grids), points where one is exceeded by more than ``refine_tol`` are added, and IPOPT re-solves from the
-previous optimum.
+previous optimum. The first solve, on the start's check points, stops at :data:`LOOSE_TOL`: they are nearly
+always refined, and its last ~10 iterations to IPOPT's 1e-10 would polish an optimum about to move (when its
+re-check adds nothing, IPOPT goes on from there on the same points to its own ``tol``). Later rounds solve to
+``tol``: stopping those loose too changed which points were added, and one case (500 spans, limits (14, 10))
+ended 1.7e-4 slower. Warm solves of the default course at 500 spans: 63 → 53 iterations, 0.68–0.74 s →
+0.57–0.66 s (3 alternating pairs of processes, 2-core CPU); eight cases at 60–500 spans (jerk and speed limits,
+three robots, a waypoint track) 601 → 555 iterations, durations equal to ≤ 6e-7 relative either way (the added
+points differ); nine random problems (2–4 robots, waypoint tracks, 80–120 spans) the same durations to 1e-12 in
+−5 to +9 iterations each.
 
 A check point has limit rows only for the wheels that can bind there (:func:`_station_binding`: on a straight
 every wheel's rate is the same, on an arc one wheel's binds), not for all 2·n: 3 204 rows instead of 8 008 at 500
@@ -208,6 +216,8 @@ def _solver(basis, stations, wheels, kinds, rows, ipopt):
     return cache[key]
 
 
+LOOSE_TOL = 3e-6  # IPOPT's tol for a solve whose check points may still be refined (see the module docstring)
+
 _WARM = {  # re-solves after adding check points start near the previous optimum (saves ~15% of iterations)
     "warm_start_init_point": "yes",
     "warm_start_bound_push": 1e-6,
@@ -284,9 +294,13 @@ def solve(table, basis, length, limits, c0, d0, options):
     iterations, raw, warm = 0, "unknown", {}
     rounds = int(options.get("refine", 5))
     kept = _binding_wheels(binding, ds, np.clip(duration * basis.S @ c, 0.0, length))  # the NLP's limit rows
-    for round_ in range(rounds + 1):
+    loose_tol = max(LOOSE_TOL, float(ipopt["tol"]))
+    loose = {"tol": loose_tol, "acceptable_tol": max(loose_tol, float(ipopt["acceptable_tol"]))}
+    round_, refining = 0, rounds > 0  # refining: the first solve, whose check points are still the start's
+    while True:
         rows = np.flatnonzero(kept)
-        solver, n_eq, n_ineq = _solver(basis, ss.size, wheels, kinds, rows, {**ipopt, **(_WARM if warm else {})})
+        settings = {**ipopt, **(_WARM if warm else {}), **(loose if refining else {})}
+        solver, n_eq, n_ineq = _solver(basis, ss.size, wheels, kinds, rows, settings)
         m, p = basis.n_free, basis.tau.size
         s0 = np.clip(duration * basis.S @ c, 0.0, length)
         lbx = np.concatenate([np.zeros(m), [1e-6], np.zeros(p)])
@@ -316,13 +330,17 @@ def solve(table, basis, length, limits, c0, d0, options):
         excess = point_violations(c, duration, table, dense, limits)
         adding = (excess > tol) & ~np.isin(dense.tau, basis.tau)
         if not (adding.any() or missing.any()):
-            break
+            if not refining:
+                break
+            refining = False  # these points are final: finish on them at IPOPT's own tolerance, from here
+            warm = {"lam_g0": lam_g, "lam_x0": lam_x}
+            continue
         new = _with_points(basis, dense, adding)
         grown = np.zeros((kinds, new.tau.size, wheels), bool)
         grown[:, np.searchsorted(new.tau, basis.tau)] = kept | missing
         kept = grown | _binding_wheels(binding, ds, np.clip(duration * new.S @ c, 0.0, length))
         warm = _carry_multipliers(basis.tau, new.tau, lam_g, lam_x, n_eq, m, rows, np.flatnonzero(kept), kinds, wheels)
-        basis = new
+        basis, round_, refining = new, round_ + 1, False
     status = _STATUS.get(raw, Status.FAILED)
     if status is Status.CONVERGED:
         message = "IPOPT converged"

@@ -522,6 +522,23 @@ def _first_wheel_only(values, wheels, kinds):
     return np.broadcast_to(np.arange(wheels) == 0, (kinds, values.shape[1], wheels))
 
 
+def test_casadi_first_solve_stops_loose_and_ends_at_the_tight_optimum(solved, formation, track):
+    """The first solve stops at LOOSE_TOL (its points are refined next); the result is the optimum of solving every
+    round to IPOPT's tol. When the first re-check adds nothing (refine_tol huge), IPOPT goes on from the loose
+    solve on the same points to its tol: stopping there instead ends ~3e-6 short of the optimum (infeasible)."""
+    finished = opt.time_optimal(formation, track, LIMITS, backend="casadi", spans=N, options={"refine_tol": 1e9})
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(_casadi_backend, "LOOSE_TOL", 0.0)  # every solve to IPOPT's tol
+        tight = opt.time_optimal(formation, track, LIMITS, backend="casadi", spans=N)
+        tight_unrefined = opt.time_optimal(
+            formation, track, LIMITS, backend="casadi", spans=N, options={"refine_tol": 1e9}
+        )
+    assert solved["casadi"].status is tight.status is finished.status is opt.Status.CONVERGED
+    np.testing.assert_allclose(float(solved["casadi"].duration), float(tight.duration), rtol=1e-8)
+    np.testing.assert_allclose(float(finished.duration), float(tight_unrefined.duration), rtol=1e-8)
+    assert tight.problem.check_tau.size > finished.problem.check_tau.size  # the first re-check refines here
+
+
 @pytest.fixture(scope="module")
 def every_wheel(formation, track):
     """The same solve as ``solved["casadi"]`` with every wheel's rows at every check point (the NLP before the
