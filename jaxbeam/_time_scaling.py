@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam import _piecewise, _spline
-from jaxbeam._compile import device_array, quick_jit
+from jaxbeam._compile import batch_jit, device_array, quick_jit
 from jaxbeam.limits import TracedLimits
 from jaxbeam.path import interpolate, linear_cells
 
@@ -276,6 +276,11 @@ def _profile_excess(knots, coeffs, table, limits, tau):
     return worst - 1.0
 
 
+# a batch's, one program: quick for a few profiles (the optax backend's single formation is a batch of one), XLA's
+# defaults for more (an eager vmap of _profile_excess compiled with XLA's defaults at any size: 0.32 s for one)
+_profile_excesses = batch_jit(jax.vmap(_profile_excess.__wrapped__, in_axes=(0, 0, 0, None, 0)))
+
+
 def profile_violation(profile, table, limits):
     """Largest relative limit excess of a returned :class:`~jaxbeam.profile.Profile` *as stored* — its own knots
     and coefficients, in its own dtype — on :func:`recheck_per_span` points a span of its own knots, through the
@@ -291,5 +296,4 @@ def profile_violation(profile, table, limits):
     traced = TracedLimits.of(limits, profile.knots.dtype)
     if profile.knots.ndim == 1:
         return float(_profile_excess(profile.knots, profile.coeffs, table, traced, tau))
-    excess = jax.vmap(_profile_excess, in_axes=(0, 0, 0, None, 0))
-    return np.asarray(excess(profile.knots, profile.coeffs, table, traced, tau))
+    return np.asarray(_profile_excesses(profile.knots, profile.coeffs, table, traced, tau))
