@@ -25,6 +25,7 @@ import dataclasses
 import functools
 import time
 import warnings
+from collections import OrderedDict
 from collections.abc import Callable, Mapping
 
 import jax
@@ -197,6 +198,29 @@ def _knot_placement(knot_placement):
     return "given", given
 
 
+CACHED_TABLES = 8  # path tables kept for later calls (~100 kB each for two robots)
+_TABLES: OrderedDict = OrderedDict()  # least recently used first
+
+
+def _table_of(problem) -> PathTable:
+    """``problem.table()``, kept for later calls with the same formation, track, start angles, stations and
+    jerk flag: the table does not depend on the limit values or the spans, so a sweep over limits or spans, or a
+    repeated solve, computes it once (its rollout is ~60 ms at 2 001 stations on a 2-core CPU). Keyed by the
+    values of those arrays (concrete at this top-level call), their shapes and dtypes, and the float precision."""
+    inputs = (problem.formation, problem.track, problem.beta_f0)
+    leaves, structure = jax.tree.flatten(inputs)
+    values = tuple((np.asarray(x).tobytes(), np.shape(x), np.asarray(x).dtype.str) for x in leaves)
+    jerk = problem.limits.max_jerk is not None
+    key = (structure, values, problem.table_points, jerk, bool(jax.config.jax_enable_x64))
+    if key in _TABLES:
+        _TABLES.move_to_end(key)
+        return _TABLES[key]
+    table = _TABLES[key] = problem.table()
+    if len(_TABLES) > CACHED_TABLES:
+        _TABLES.popitem(last=False)
+    return table
+
+
 def _placement_of(problem):
     return problem.breaks if problem.knot_placement == "given" else problem.knot_placement
 
@@ -304,7 +328,7 @@ def time_optimal(
         options = _optax_backend.resolve_options(options, limits, points_per_span, adaptive=not even)
     problem = TimeOptimalProblem(formation, track, limits, spans, int(points_per_span), int(table_points), beta_f0)
     problem = dataclasses.replace(problem, knot_placement=placement, breaks=given)
-    table = problem.table()
+    table = _table_of(problem)
     jax.block_until_ready(table)  # dispatch is asynchronous: keep the table's cost out of solve_time_s
     report(1, len(STAGES))
     solve = _solve_casadi if backend == "casadi" else _solve_optax

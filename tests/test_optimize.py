@@ -4,6 +4,7 @@ limits, batched optax, geometry gradients, outcomes reported, stretch, design.
 Every solve uses N spans (and every rollout NS steps) unless the check needs more, so each backend and limit kind
 compiles once; solved results are shared through module fixtures. (Bad input: tests/test_bad_input.py.)"""
 
+import dataclasses
 import json
 import math
 import os
@@ -520,6 +521,27 @@ def test_casadi_wheel_rows_are_the_constraint_rows(formation, track, solved):
 
 def _first_wheel_only(values, wheels, kinds):
     return np.broadcast_to(np.arange(wheels) == 0, (kinds, values.shape[1], wheels))
+
+
+def test_the_path_table_is_kept_for_other_limits_and_spans_and_rebuilt_for_another_formation(solved, formation, track):
+    """time_optimal's table cache: a solve under other limits or spans on the same formation and track reuses the
+    table (it depends on neither); another formation's value, another track or another start angle rebuilds it,
+    and a kept table equals a freshly built one."""
+    problem = solved["casadi"].problem
+    kept = opt._table_of(problem)
+    other_limits = dataclasses.replace(problem, limits=jb.WheelLimits(3.0, 4.0), spans=N // 2)
+    assert opt._table_of(other_limits) is kept
+    for changed in (
+        dataclasses.replace(problem, formation=dataclasses.replace(formation, hitch_offset=0.16)),
+        dataclasses.replace(problem, track=TIGHT),
+        dataclasses.replace(problem, beta_f0=np.array([0.01, 0.0])),
+        dataclasses.replace(problem, limits=dataclasses.replace(LIMITS, max_jerk=50.0)),  # g'' needed now
+    ):
+        assert opt._table_of(changed) is not kept
+    fresh = problem.table()
+    for a, b in zip(jax.tree.leaves(kept), jax.tree.leaves(fresh), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert len(opt._TABLES) <= opt.CACHED_TABLES
 
 
 def test_casadi_first_solve_stops_loose_and_ends_at_the_tight_optimum(solved, formation, track):
