@@ -134,7 +134,7 @@ def _ik_source(formation, motion, beta_f0, dt, integrator, order):
     integrator (:func:`~jaxbeam.integrators.explicit_tableau`: the built-in ones) the motion is evaluated once a
     step, vectorised over the step's distinct stage times (t, t + dt/2, t + dt for RK4): one copy of the track's
     and profile's arithmetic in the compiled loop instead of one per stage time (the paper's rollout with jerks
-    compiled ~11 200 HLO lines instead of ~14 500). Any other integrator's stages share one evaluation of the
+    compiled ~10 900 HLO lines instead of ~14 500). Any other integrator's stages share one evaluation of the
     motion per distinct stage time.
     """
     tableau = integrators.explicit_tableau(integrator)

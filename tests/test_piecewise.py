@@ -25,7 +25,8 @@ def test_piece_index_is_the_same_by_comparison_and_by_binary_search(pieces):
     for k in (knots, padded_knots):
         inside = np.sort(rng.uniform(-0.5, k[-1] + 0.5, 3000))
         times = np.concatenate([inside, k, [k[-1]] * 3])  # every knot, and the end again
-        few = times[: max(1, COMPARE_ALL_MAX // k.size // 2)]  # below the switch: compared with every knot
+        # below the switch (compared with every knot): some knots, the end, points inside and outside the range
+        few = np.concatenate([k[:: max(1, k.size // 16)], [k[-1], -0.5, k[-1] + 0.5], inside[:: inside.size // 16]])
         assert few.size * k.size <= COMPARE_ALL_MAX < times.size * k.size
         grid = times[: times.size // 2 * 2].reshape(2, -1)  # any shape of times
         for t in (few, times, grid):
