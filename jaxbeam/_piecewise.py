@@ -47,7 +47,7 @@ def piece_index(knots, t):
     programs of unpadded pieces are what they were: a one-piece profile's index folds to 0). By comparison with
     every knot while times × knots ≤ :data:`COMPARE_ALL_MAX` (a rollout's few times, a few dozen knots: cheaper
     than a binary-search loop, and faster to compile), by binary search beyond (a profile of 200 spans sampled at
-    2 001 times: 400 000 comparisons against 11 steps of a search; the same index either way)."""
+    2 001 times: 400 000 comparisons against 8 steps of a search; the same index either way)."""
     comparisons = knots.shape[0] * max(int(np.prod(jnp.shape(t))), 1)
     method = "compare_all" if comparisons <= COMPARE_ALL_MAX else "scan"
     k = jnp.searchsorted(knots, t, side="right", method=method) - 1
