@@ -148,3 +148,21 @@ def bucket(n: int, shortest: int, per_octave: int = 1) -> int:
     spare = int(per_octave).bit_length() - 1  # per_octave = 2^spare
     step = 1 << max(0, n.bit_length() - 1 - spare)
     return -(-n // step) * step
+
+
+def on_host(rows: int, *trees) -> bool:
+    """Whether ``rows`` rows of the pytrees ``trees`` are better computed one by one in NumPy (:func:`host_rows`)
+    than by a :func:`batch_jit` program: at top level, every leaf concrete, at most :data:`QUICK_BATCH` rows. A
+    quick program's first call costs ~0.1–0.2 s of tracing, lowering and compiling (in every process: the
+    persistent cache still lowers), against a few milliseconds of host arithmetic a row."""
+    leaves = jax.tree.leaves(trees)
+    return top_level() and int(rows) <= QUICK_BATCH and not any(isinstance(x, jax.core.Tracer) for x in leaves)
+
+
+def host_rows(fun, batched):
+    """``fun(*row)`` for each row of the tuple of pytrees ``batched`` (leading axis), as NumPy, the results (a
+    pytree of arrays) stacked along a new leading axis: a small batch on the host (see :func:`on_host`)."""
+    batched = jax.tree.map(np.asarray, tuple(batched))
+    count = jax.tree.leaves(batched)[0].shape[0]
+    outs = [fun(*jax.tree.map(lambda x, i=i: x[i], batched)) for i in range(count)]
+    return jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *outs)

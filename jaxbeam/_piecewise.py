@@ -48,14 +48,18 @@ def piece_index(knots, t):
     every knot while times × knots ≤ :data:`COMPARE_ALL_MAX` (a rollout's few times, a few dozen knots: cheaper
     than a binary-search loop, and faster to compile), by binary search beyond (a profile of 200 spans sampled at
     2 001 times: 400 000 comparisons against 8 steps of a search; the same index either way)."""
-    comparisons = knots.shape[0] * max(int(np.prod(jnp.shape(t))), 1)
-    method = "compare_all" if comparisons <= COMPARE_ALL_MAX else "scan"
-    k = jnp.searchsorted(knots, t, side="right", method=method) - 1
+    xp = array_namespace(knots, t)
+    if xp is np:  # concrete: NumPy's binary search, the same index
+        k = np.searchsorted(np.asarray(knots), np.asarray(t), side="right") - 1
+    else:
+        comparisons = knots.shape[0] * max(int(np.prod(jnp.shape(t))), 1)
+        method = "compare_all" if comparisons <= COMPARE_ALL_MAX else "scan"
+        k = jnp.searchsorted(knots, t, side="right", method=method) - 1
     pieces = knots.shape[0] - 1
     last = pieces - 1  # static: only a bucket's size can hold padded pieces, and XLA folds what it can about k
     if pieces == bucket(pieces, SHORTEST_PIECES):
-        last = jnp.maximum(jnp.sum(knots[:-1] < knots[-1]) - 1, 0)
-    return jnp.clip(k, 0, last)
+        last = xp.maximum(xp.sum(xp.asarray(knots[:-1] < knots[-1])) - 1, 0)
+    return xp.clip(k, 0, last)
 
 
 def padded(knots, *per_piece):
@@ -87,22 +91,34 @@ def evaluate(knots, coeffs, t, order: int):
 
     Returns:
         A tuple of ``order + 1`` arrays, each ``t.shape + trailing``: p, ṗ, p̈, … (derivatives 0 outside).
+
+    Concrete ``knots``, ``coeffs`` and ``t`` are evaluated in NumPy, in the knots' dtype (JAX arrays returned):
+    an eager call compiled a program for every shape of ``t`` (~0.1 s each in a first call, lowered again in
+    every process), for host arithmetic of microseconds to a few milliseconds. In a trace it is ``jax.numpy``.
     """
+    if array_namespace(knots, coeffs, t) is np:
+        knots, coeffs = np.asarray(knots), np.asarray(coeffs)
+        return tuple(device_array(x) for x in _horner(np, knots, coeffs, np.asarray(t, knots.dtype), int(order)))
     return _evaluate(knots, coeffs, jnp.asarray(t), int(order))
 
 
-@quick_jit(static_argnames=("order",))  # inlined into a caller's trace; one program per shape when eager
+@quick_jit(static_argnames=("order",))  # inlined into a caller's trace
 def _evaluate(knots, coeffs, t, order):
+    return _horner(jnp, knots, coeffs, t, order)
+
+
+def _horner(xp, knots, coeffs, t, order):
+    """:func:`evaluate` in the array namespace ``xp`` (``numpy`` or ``jax.numpy``)."""
     degree = coeffs.shape[1] - 1
     trailing = coeffs.shape[2:]
     k = piece_index(knots, t)
     span = knots[k + 1] - knots[k]
-    span = jnp.where(span > 0, span, 1.0)
+    span = xp.where(span > 0, span, 1.0)
     inside = (t >= knots[0]) & (t <= knots[-1])
-    u = jnp.where(t < knots[0], 0.0, jnp.where(t > knots[-1], 1.0, (t - knots[k]) / span))
+    u = xp.where(t < knots[0], 0.0, xp.where(t > knots[-1], 1.0, (t - knots[k]) / span))
     expand = (...,) + (None,) * len(trailing)
     u, span, inside = u[expand], span[expand], inside[expand]
-    c = jnp.moveaxis(coeffs[k], t.ndim, 0)  # (D+1, *t.shape, *trailing)
+    c = xp.moveaxis(coeffs[k], t.ndim, 0)  # (D+1, *t.shape, *trailing)
     powers = np.arange(degree + 1)
     out = []
     for d in range(order + 1):
@@ -111,5 +127,5 @@ def _evaluate(knots, coeffs, t, order):
             factor = float(np.prod(powers[j - d + 1 : j + 1])) if d else 1.0
             value = value * u + factor * c[j]
         value = value / span**d
-        out.append(value if d == 0 else jnp.where(inside, value, 0.0))
+        out.append(value if d == 0 else xp.where(inside, value, 0.0))
     return tuple(out)

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam import _piecewise, _spline
-from jaxbeam._compile import batch_jit, device_array, quick_jit
+from jaxbeam._compile import array_namespace, batch_jit, device_array, host_rows, on_host, quick_jit
 from jaxbeam.limits import TracedLimits
 from jaxbeam.path import interpolate, linear_cells
 
@@ -73,11 +73,24 @@ def constraint_rows(c, duration, table, basis: _spline.SplineBasis, limits):
             or its :class:`CheckPoints`. limits: ``WheelLimits`` or ``TracedLimits``.
 
     Returns:
-        Array (K·P·n·2·2,) ordered (kind, point, robot, wheel, sign), K = 2, or 3 under a jerk limit.
+        Array (K·P·n·2·2,) ordered (kind, point, robot, wheel, sign), K = 2, or 3 under a jerk limit. With every
+        input concrete the rows are computed in NumPy on the host (no program compiled per shape) and returned
+        as a JAX array.
     """
+    rows = _rows(c, duration, table, basis, limits)
+    return device_array(rows) if isinstance(rows, np.ndarray) else rows
+
+
+def _rows(c, duration, table, basis, limits):
+    """:func:`constraint_rows` in NumPy when ``c``, ``duration``, the table and the limits are all concrete
+    (CasADi's re-checks and time-scalings: no program to compile, and none for each new count of check points),
+    in ``jax.numpy`` inside a trace (the JAX backends' gradients): one chain of arithmetic for both."""
+    limit_values = (limits.max_rate, limits.max_accel, limits.max_jerk)
+    xp = array_namespace(c, duration, *jax.tree.leaves(table), *limit_values)
+    c = xp.asarray(c)
 
     def times(name):  # dense products: one GEMM when vmapped over formations (gathers/scatters are slow)
-        return basis.device[name] @ c
+        return (xp.asarray(getattr(basis, name)) if xp is np else basis.device[name]) @ c
 
     v = times("B0")[:, None, None]
     a = (times("B1") / duration)[:, None, None]
@@ -89,8 +102,8 @@ def constraint_rows(c, duration, table, basis: _spline.SplineBasis, limits):
     rows = [rate / limits.max_rate, accel / limits.max_accel]
     if jerk is not None:
         rows.append(jerk / limits.max_jerk)
-    x = jnp.stack(rows)
-    return jnp.stack([x - 1.0, -x - 1.0], -1).reshape(-1)
+    x = xp.stack(rows)
+    return xp.stack([x - 1.0, -x - 1.0], -1).reshape(-1)
 
 
 class CheckPoints(NamedTuple):
@@ -120,15 +133,15 @@ def check_points(basis: _spline.SplineBasis) -> CheckPoints:
     return CheckPoints(*(device_array(getattr(basis, name)[index]) for name in CheckPoints._fields))
 
 
-@quick_jit
-def _maxima(c, duration, table, points: CheckPoints, limits: TracedLimits):
-    """Per kind the largest |rate|/max_rate etc. over points and wheels (K,); per point the largest excess."""
-    rows = constraint_rows(c, duration, table, points, limits).reshape(_kinds(limits), points.S.shape[0], -1)
-    return jnp.max(rows, (1, 2)) + 1.0, jnp.max(rows, (0, 2))
-
-
-def _checked(c, duration, table, basis, limits):
-    return _maxima(device_array(c), duration, table, check_points(basis), TracedLimits.of(limits))
+def _checked(c, duration, table, basis: _spline.SplineBasis, limits):
+    """Per kind the largest |rate|/max_rate etc. over points and wheels (K,); per point the largest excess (P,):
+    the rows in NumPy and float64 (:func:`_rows`) on ``basis``' own points. A jitted version compiled one program
+    for each padded count of points, ~0.1 s apiece in a CasADi solve's first call (the start's points and the
+    re-check's at least), for host arithmetic of a few milliseconds."""
+    table = jax.tree.map(lambda x: np.asarray(x, float), table)
+    rows = _rows(np.asarray(c, float), float(duration), table, basis, limits)
+    rows = rows.reshape(_kinds(limits), basis.tau.size, -1)
+    return np.max(rows, (1, 2)) + 1.0, np.max(rows, (0, 2))
 
 
 def _speed_ratio(c, basis, limits) -> np.ndarray:
@@ -141,14 +154,14 @@ def _speed_ratio(c, basis, limits) -> np.ndarray:
 def point_violations(c, duration, table, basis: _spline.SplineBasis, limits) -> np.ndarray:
     """The largest excess |row| − 1 at each check point τ of ``basis`` (P,), > 0 where a limit is exceeded
     (the path-speed limit included)."""
-    wheels = np.asarray(_checked(c, duration, table, basis, limits)[1])[: basis.tau.size]
+    wheels = _checked(c, duration, table, basis, limits)[1]
     return np.maximum(wheels, _speed_ratio(c, basis, limits) - 1.0)
 
 
 def time_scale(c, duration, table, basis: _spline.SplineBasis, limits, *, speed_up: bool = False):
     """Slows a profile by the least factor k ≥ 1 that makes every limit hold at ``basis``' points (v/k, a/k²,
     j/k³); with ``speed_up`` k may also be < 1, so that a limit is reached. Returns ``(c / k, duration · k, k)``."""
-    ratios = np.asarray(_checked(c, duration, table, basis, limits)[0])
+    ratios = _checked(c, duration, table, basis, limits)[0]
     k = max(float(r) ** (1.0 / (i + 1)) for i, r in enumerate(ratios))
     k = max(k, float(np.max(_speed_ratio(c, basis, limits))))  # speeds scale by 1/k
     k = k if speed_up else max(1.0, k)
@@ -259,41 +272,52 @@ def local_violation(c, gains: Gains, local, limits, length):
     return jnp.max(jnp.stack([jnp.max(r) for r in limit_ratios(c, gains, local, limits, length)[1]])) - 1.0
 
 
-@quick_jit
 def _profile_excess(knots, coeffs, table, limits, tau):
+    """One profile's largest relative excess at the times ``tau`` (fractions of its duration): in NumPy for
+    concrete arguments, in ``jax.numpy`` in a trace (the batch program); the arrays' own dtype either way."""
+    xp = array_namespace(knots, coeffs, tau, *jax.tree.leaves(table), *jax.tree.leaves(limits))
+    knots, coeffs, tau, table, limits = jax.tree.map(xp.asarray, (knots, coeffs, tau, table, limits))
     duration = knots[-1]
     s, v, a, j = _piecewise.evaluate(knots, coeffs, tau * duration, 3)
+    s, v, a, j = (xp.asarray(x) for x in (s, v, a, j))  # evaluate hands concrete results back as JAX arrays
     kinds = (table.g, table.dg) if limits.max_jerk is None else (table.g, table.dg, table.ddg)
     g, dg, *ddg = interpolate(tuple(linear_cells(k) for k in kinds), table.s[1] - table.s[0], s)
     expand = (slice(None), None, None)
     jerk_s = None if limits.max_jerk is None else j[expand]
     rate, accel, jerk = wheel_derivatives(g, dg, ddg[0] if ddg else None, v[expand], a[expand], jerk_s)
-    worst = jnp.maximum(jnp.max(jnp.abs(rate)) / limits.max_rate, jnp.max(jnp.abs(accel)) / limits.max_accel)
+    worst = xp.maximum(xp.max(xp.abs(rate)) / limits.max_rate, xp.max(xp.abs(accel)) / limits.max_accel)
     if jerk is not None:
-        worst = jnp.maximum(worst, jnp.max(jnp.abs(jerk)) / limits.max_jerk)
+        worst = xp.maximum(worst, xp.max(xp.abs(jerk)) / limits.max_jerk)
     if limits.max_speed is not None:
-        worst = jnp.maximum(worst, jnp.max(jnp.abs(v)) / limits.max_speed)
+        worst = xp.maximum(worst, xp.max(xp.abs(v)) / limits.max_speed)
     return worst - 1.0
 
 
-# a batch's, one program: quick for a few profiles (the optax backend's single formation is a batch of one), XLA's
-# defaults for more (an eager vmap of _profile_excess compiled with XLA's defaults at any size: 0.32 s for one)
-_profile_excesses = batch_jit(jax.vmap(_profile_excess.__wrapped__, in_axes=(0, 0, 0, None, 0)))
+# a batch of more than QUICK_BATCH profiles, one program: XLA's defaults (throughput); fewer run on the host
+_profile_excesses = batch_jit(jax.vmap(_profile_excess, in_axes=(0, 0, 0, None, 0)))
 
 
 def profile_violation(profile, table, limits):
     """Largest relative limit excess of a returned :class:`~jaxbeam.profile.Profile` *as stored* — its own knots
     and coefficients, in its own dtype — on :func:`recheck_per_span` points a span of its own knots, through the
     chain rule on ``table`` (in the same dtype): the re-check that a float32 result holds in float32. A batched
-    profile (and tables) gives (B,)."""
+    profile (and tables) gives (B,).
+
+    One profile, or a batch of at most ``QUICK_BATCH``, is re-checked in NumPy (arithmetic of a few milliseconds a
+    profile, where its first call had compiled a program for 0.15 s); a larger batch by one compiled program."""
+    dtype = np.dtype(profile.knots.dtype)
     knots = np.asarray(profile.knots, float)
     breaks = knots / knots[..., -1:]
     per_span = recheck_per_span(breaks.shape[-1] - 1)
     u = np.arange(per_span) / per_span
     inner = breaks[..., :-1, None] + u * np.diff(breaks, axis=-1)[..., None]
     tau = np.concatenate([inner.reshape(*breaks.shape[:-1], -1), np.ones((*breaks.shape[:-1], 1))], -1)
-    tau = jnp.asarray(np.minimum(tau, 1.0), profile.knots.dtype)
-    traced = TracedLimits.of(limits, profile.knots.dtype)
+    tau = np.minimum(tau, 1.0).astype(dtype)
+    host = TracedLimits(*(None if x is None else np.asarray(x, dtype) for x in TracedLimits.of(limits)))
     if profile.knots.ndim == 1:
-        return float(_profile_excess(profile.knots, profile.coeffs, table, traced, tau))
-    return np.asarray(_profile_excesses(profile.knots, profile.coeffs, table, traced, tau))
+        return float(_profile_excess(profile.knots, profile.coeffs, table, host, tau))
+    if on_host(tau.shape[0], profile, table):
+        rows = (profile.knots, profile.coeffs, table, tau)
+        return host_rows(lambda k, c, t, x: _profile_excess(k, c, t, host, x), rows)
+    traced = TracedLimits.of(limits, profile.knots.dtype)
+    return np.asarray(_profile_excesses(profile.knots, profile.coeffs, table, traced, device_array(tau)))

@@ -34,7 +34,7 @@ import numpy as np
 
 from jaxbeam import _casadi_backend, _optax_backend, _spline, manoeuvre, tracking
 from jaxbeam._checks import positive
-from jaxbeam._compile import batch_jit, device_array
+from jaxbeam._compile import batch_jit, device_array, host_rows, on_host
 from jaxbeam._phase_plane import adapts, casadi_start, initial_guess
 from jaxbeam._status import Status
 from jaxbeam._time_scaling import (
@@ -390,9 +390,11 @@ def _solve_optax(problem, table, opts, report):
     return OptimizeResult(*fields, "optax", int(iters[0]), elapsed, problem)
 
 
-@batch_jit
-def _profile_samples(prof, t):
-    return jax.vmap(lambda p, ti: p.at(ti)[:2])(prof, t)
+def _sample(prof, t):
+    return prof.at(t)[:2]
+
+
+_profile_samples = batch_jit(jax.vmap(_sample))  # more than QUICK_BATCH profiles; fewer are sampled on the host
 
 
 def _profile_and_samples(breaks, c, duration):
@@ -401,7 +403,7 @@ def _profile_and_samples(breaks, c, duration):
     prof = _spline.to_profile(breaks, c, duration)
     spans = np.shape(breaks)[-1] - 1
     t = np.linspace(0.0, 1.0, 4 * spans + 1)[None, :] * np.asarray(duration)[:, None]
-    s, v = _profile_samples(prof, device_array(t))
+    s, v = host_rows(_sample, (prof, t)) if on_host(t.shape[0], prof) else _profile_samples(prof, device_array(t))
     return prof, t, np.asarray(s), np.asarray(v)
 
 

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxbeam._compile import device_array, quick_jit
+from jaxbeam._compile import array_namespace, device_array, quick_jit
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.integrators import resolve
 from jaxbeam.motion import PathMotion
@@ -40,23 +40,29 @@ class PathTable:
     beta_f: jax.Array
 
     def at(self, s):
-        """Linear interpolation of (g, g', g'') at path positions ``s`` (P,): each (P, n, 2)."""
-        ds = self.s[1] - self.s[0]
-        return tuple(interpolate(linear_cells(v), ds, s) for v in (self.g, self.dg, self.ddg))
+        """Linear interpolation of (g, g', g'') at path positions ``s`` (P,): each (P, n, 2) (JAX arrays; computed
+        in NumPy when the table and ``s`` are concrete)."""
+        stations = array_namespace(self.s, s).asarray(self.s)
+        values = interpolate(tuple(linear_cells(v) for v in (self.g, self.dg, self.ddg)), stations[1] - stations[0], s)
+        return tuple(device_array(v) if isinstance(v, np.ndarray) else v for v in values)
 
 
 def cell(s, ds, n):
     """Station index k (P,) and fraction u ∈ [0, 1] of path positions ``s`` (P,) on ``n`` uniform stations
-    ``ds`` apart, clamped to the table (linear interpolation is v[k]·(1 - u) + v[k + 1]·u)."""
-    x = jnp.clip(s / ds, 0.0, n - 1.0)
-    k = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, n - 2)
-    return k, x - k
+    ``ds`` apart, clamped to the table (linear interpolation is v[k]·(1 - u) + v[k + 1]·u). NumPy when ``s`` and
+    ``ds`` are concrete (see :func:`interpolate`)."""
+    xp = array_namespace(s, ds)
+    x = xp.clip(xp.asarray(s) / xp.asarray(ds), 0.0, n - 1.0)
+    k = xp.clip(xp.floor(x).astype(xp.int32), 0, n - 2)
+    return k, x - k.astype(x.dtype)
 
 
 def linear_cells(values):
     """Per-cell (value, slope) of stations ``values`` (K, ...): an array (K - 1, 2, ...) for :func:`interpolate`
-    (one gather of a contiguous pair per point)."""
-    return jnp.stack([values[:-1], values[1:] - values[:-1]], 1)
+    (one gather of a contiguous pair per point); NumPy for concrete ``values``."""
+    xp = array_namespace(values)
+    values = xp.asarray(values)
+    return xp.stack([values[:-1], values[1:] - values[:-1]], 1)
 
 
 def interpolate(cells, ds, s):
@@ -69,7 +75,11 @@ def interpolate(cells, ds, s):
     Returns:
         Values at ``s``, (P, ...) (a pytree of them for a pytree of cells). (The CasADi backend's
         ``_gain_lookup`` is the same function on symbols; tests/test_optimize.py checks the two agree.)
+
+    With ``cells``, ``ds`` and ``s`` all concrete the lookup runs in NumPy (the CasADi backend's re-checks, which
+    would otherwise compile programs of their own), in a trace in ``jax.numpy``: the same arithmetic.
     """
+    cells = jax.tree.map(array_namespace(ds, s, *jax.tree.leaves(cells)).asarray, cells)
     k, u = cell(s, ds, jax.tree.leaves(cells)[0].shape[0] + 1)
 
     def at(cells):  # value and slope as two gathers: 1.3x faster on XLA CPU than one of the (2, ...) pair

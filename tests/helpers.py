@@ -11,6 +11,21 @@ import jaxbeam as jb
 ik = jax.jit(jb.inverse_kinematics)
 fk = jax.jit(jb.forward_kinematics)
 
+_LOWERED = []  # one entry per program JAX lowers in this process (the persistent cache still lowers)
+
+
+def _count_lowering(event, duration, **kwargs):
+    if event.endswith("jaxpr_to_mlir_module_duration"):
+        _LOWERED.append(event)
+
+
+jax.monitoring.register_event_duration_secs_listener(_count_lowering)
+
+
+def lowered_programs() -> int:
+    """How many programs this process has lowered so far: a difference of two calls counts what ran between."""
+    return len(_LOWERED)
+
 
 def random_formation(rng, n=2, paper_attach=True):
     l = rng.uniform(0.5, 2.0)

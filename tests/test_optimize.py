@@ -22,6 +22,7 @@ from jaxbeam import _casadi_backend, _spline
 from jaxbeam import optimize as opt
 from jaxbeam._time_scaling import profile_violation, wheel_derivatives
 from jaxbeam.path import interpolate, linear_cells, path_table, toppra_lower_bound
+from tests.helpers import lowered_programs
 
 LIMITS = jb.WheelLimits(max_rate=8.0, max_accel=12.0)
 N = 120  # spline spans of the solves
@@ -542,6 +543,16 @@ def test_the_path_table_is_kept_for_other_limits_and_spans_and_rebuilt_for_anoth
     for a, b in zip(jax.tree.leaves(kept), jax.tree.leaves(fresh), strict=True):
         np.testing.assert_array_equal(a, b)
     assert len(opt._TABLES) <= opt.CACHED_TABLES
+
+
+def test_a_casadi_solve_at_new_spans_compiles_only_its_start(solved, formation, track):
+    """With the path table kept, a CasADi solve at a new spans count lowers one program, the start's (its spans
+    are static): the re-checks, time-scalings, samples and the stored profile's re-check run on the host, where
+    each had compiled a program per count of points (0.5 s of a first call at 500 spans)."""
+    programs = lowered_programs()
+    res = opt.time_optimal(formation, track, LIMITS, backend="casadi", spans=37)
+    assert res.status is opt.Status.CONVERGED and res.max_violation <= 1e-6, res.message
+    assert lowered_programs() - programs == 1
 
 
 def test_casadi_first_solve_stops_loose_and_ends_at_the_tight_optimum(solved, formation, track):

@@ -1,11 +1,12 @@
-"""jaxbeam._piecewise: the piece index by comparison with every knot and by binary search, and the evaluation
-on either side of the switch between them."""
+"""jaxbeam._piecewise: the piece index by comparison with every knot and by binary search, the evaluation on
+either side of the switch between them, and concrete evaluation on the host against the traced one."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxbeam._piecewise import COMPARE_ALL_MAX, evaluate, padded, piece_index
+from jaxbeam._piecewise import COMPARE_ALL_MAX, _evaluate, evaluate, padded, piece_index
 
 
 def _reference_index(knots, t):
@@ -45,3 +46,24 @@ def test_evaluation_on_either_side_of_the_switch_is_the_same():
         few = evaluate(jnp.asarray(knots), jnp.asarray(coeffs), jnp.asarray(t[i : i + 20]), 3)
         for a, b in zip(few, many, strict=True):
             np.testing.assert_array_equal(a, b[i : i + 20])
+
+
+@pytest.mark.parametrize("dtype", [jnp.float64, jnp.float32])
+def test_concrete_evaluation_on_the_host_equals_the_traced_one(dtype):
+    """Concrete knots, coefficients and times are evaluated in NumPy (no program compiled per shape): the values
+    are the traced evaluation's, in the knots' dtype, as JAX arrays, on padded pieces and outside the range too."""
+    rng = np.random.default_rng(5)
+    knots = np.concatenate([[0.0], np.cumsum(rng.uniform(0.1, 1.0, 11))])
+    coeffs = rng.normal(size=(11, 5, 2))
+    knots, coeffs = padded(knots, coeffs)  # 16 pieces, 5 of them zero-length
+    knots, coeffs = jnp.asarray(knots, dtype), jnp.asarray(coeffs, dtype)
+    t = np.concatenate([[-1.0], np.sort(rng.uniform(0.0, float(knots[-1]), 40)), np.asarray(knots), [99.0]])
+    programs = _evaluate._cache_size()
+    host = evaluate(knots, coeffs, t, 3)
+    assert _evaluate._cache_size() == programs  # on the host: nothing compiled
+    traced = jax.jit(lambda k, c, t: evaluate(k, c, t, 3))(knots, coeffs, jnp.asarray(t, dtype))
+    for a, b in zip(host, traced, strict=True):
+        assert isinstance(a, jax.Array) and a.dtype == dtype and a.shape == (t.size, 2)
+        scale = float(jnp.max(jnp.abs(b))) + 1.0
+        np.testing.assert_allclose(a, b, rtol=0, atol=scale * 8 * float(jnp.finfo(dtype).eps))
+    assert float(jnp.max(jnp.abs(host[1][0]))) == 0.0 and float(jnp.max(jnp.abs(host[3][-1]))) == 0.0  # at rest

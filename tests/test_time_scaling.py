@@ -3,14 +3,24 @@ the span-local slow-downs of the optax objective agree with each other (on an an
 against the model's rollout: tests/test_optimize.py)."""
 
 import casadi as ca
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import jaxbeam as jb
 from jaxbeam import _spline
-from jaxbeam._time_scaling import Gains, constraint_rows, log_slowdowns, time_scale, wheel_derivatives
+from jaxbeam._compile import QUICK_BATCH
+from jaxbeam._time_scaling import (
+    Gains,
+    constraint_rows,
+    log_slowdowns,
+    profile_violation,
+    time_scale,
+    wheel_derivatives,
+)
 from jaxbeam.path import PathTable
+from tests.helpers import lowered_programs
 
 LIMITS = jb.WheelLimits(8.0, 12.0, max_jerk=40.0)
 
@@ -93,3 +103,38 @@ def test_gains_interpolate_like_the_path_table(case):
     per_wheel = Gains.of(table, True).at(s)
     for kind, ref in zip(per_wheel, table.at(s), strict=True):
         np.testing.assert_allclose(np.stack(kind, -1), np.asarray(ref).reshape(s.size, -1), rtol=1e-14, atol=1e-14)
+
+
+def test_concrete_rows_are_computed_on_the_host_as_in_a_trace(case):
+    """Concrete inputs: the rows in NumPy, returned as a JAX array, equal to the traced (jitted) rows."""
+    table, spans, c, duration = case
+    basis = _spline.basis(spans, 7)  # a count of points no other test uses: eager programs would be new ones
+    programs = lowered_programs()
+    host = constraint_rows(jnp.asarray(c), duration, table, basis, LIMITS)
+    assert lowered_programs() == programs  # on the host: nothing compiled
+    traced = jax.jit(lambda c, d: constraint_rows(c, d, table, basis, LIMITS))(jnp.asarray(c), duration)
+    assert isinstance(host, jax.Array) and host.shape == traced.shape
+    np.testing.assert_allclose(host, traced, rtol=1e-13, atol=1e-13)
+
+
+def test_profile_violation_is_the_same_on_the_host_and_by_the_batch_program(case):
+    """One profile and a batch of at most QUICK_BATCH are re-checked in NumPy, a larger batch by one compiled
+    program: the same excess for every profile, and an exceeded limit reads > 0."""
+    table, spans, c, duration = case
+    rng = np.random.default_rng(1)
+    count = QUICK_BATCH + 1
+    shapes = c * rng.uniform(0.8, 1.2, (count, c.size))
+    breaks = _spline.uniform_breaks(spans)
+    durations = duration * rng.uniform(0.5, 2.0, count)  # some too fast for the limits, some slow enough
+    batch = _spline.to_profile(np.broadcast_to(breaks, (count, spans + 1)), shapes, durations)
+    tables = jax.tree.map(lambda x: jnp.broadcast_to(x, (count, *x.shape)), table)
+    profiles = [_spline.to_profile(breaks, x, d) for x, d in zip(shapes, durations, strict=True)]
+    one = [profile_violation(p, table, LIMITS) for p in profiles]
+    few_profiles, few_tables = jax.tree.map(lambda x: x[:QUICK_BATCH], (batch, tables))
+    programs = lowered_programs()
+    few = profile_violation(few_profiles, few_tables, LIMITS)  # on the host: nothing compiled
+    assert lowered_programs() == programs
+    many = profile_violation(batch, tables, LIMITS)  # the program
+    np.testing.assert_allclose(few, one[:QUICK_BATCH], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(many, one, rtol=1e-12, atol=1e-12)
+    assert min(one) < 0 < max(one)
