@@ -74,9 +74,9 @@ class Corner:
     transition: float = 0.4
 
 
-def _clamp(x, lo, hi):
+def _clamp(x, lo, hi, xp=jnp):
     """Clamps with gradient 1 at the bounds (jnp.clip splits it to 1/2 there)."""
-    return jnp.where(x < lo, lo, jnp.where(x > hi, hi, x))
+    return xp.where(x < lo, lo, xp.where(x > hi, hi, x))
 
 
 def _smoothstep(u):
@@ -125,53 +125,66 @@ class Track:
         """Arc lengths (n_pieces,) at which the real pieces start, m (numpy, from the concrete ``s0``)."""
         return np.asarray(self.s0)[: self.n_pieces]
 
-    def _piece(self, s):
-        idx = jnp.searchsorted(self.s0, s, side="right", method="compare_all") - 1  # a few dozen pieces at most
-        last = jnp.sum(jnp.isfinite(self.s0), axis=-1) - 1  # the padded pieces after it start at +inf
-        idx = jnp.clip(idx, 0, last)
-        return idx, _clamp((s - self.s0[idx]) / self.piece_length[idx], 0.0, 1.0)
+    def _piece(self, s, xp):
+        if xp is np:
+            idx = np.searchsorted(self.s0, s, side="right") - 1
+        else:
+            idx = jnp.searchsorted(self.s0, s, side="right", method="compare_all") - 1  # a few dozen pieces at most
+        last = xp.sum(xp.isfinite(self.s0), axis=-1) - 1  # the padded pieces after it start at +inf
+        idx = xp.clip(idx, 0, last)
+        return idx, _clamp((s - self.s0[idx]) / self.piece_length[idx], 0.0, 1.0, xp)
 
     def curvature(self, s):
         """κ(s) in 1/m, vectorised over ``s`` (clipped to [0, length])."""
-        return _evaluate(self, device_array(s), "curvature")
+        return _evaluate(self, s, "curvature")
 
-    def _curvature(self, s):
-        idx, u = self._piece(s)
+    def _curvature(self, s, xp=jnp):
+        idx, u = self._piece(s, xp)
         return self.kappa_a[idx] + (self.kappa_b[idx] - self.kappa_a[idx]) * _smoothstep(u)
 
     def heading(self, s):
         """Path heading ψ(s) in rad (= the beam angle φ when M moves along the beam axis)."""
-        return _evaluate(self, device_array(s), "heading")
+        return _evaluate(self, s, "heading")
 
-    def _heading(self, s):
-        idx, u = self._piece(s)
+    def _heading(self, s, xp=jnp):
+        idx, u = self._piece(s, xp)
         ka, kb, ln = self.kappa_a[idx], self.kappa_b[idx], self.piece_length[idx]
         return self.psi0[idx] + ln * (ka * u + (kb - ka) * _smoothstep_integral(u))
 
     def position(self, s):
         """Position of M, shape (..., 2), metres."""
-        return _evaluate(self, device_array(s), "position")
+        return _evaluate(self, s, "position")
 
-    def _position(self, s):
-        s = _clamp(s, 0.0, self.length)
-        k = jnp.clip(jnp.searchsorted(self.node_s, s, side="right") - 1, 0, self.node_s.shape[0] - 1)
+    def _position(self, s, xp=jnp):
+        s = _clamp(s, 0.0, xp.asarray(self.length), xp)
+        k = xp.clip(xp.searchsorted(self.node_s, s, side="right") - 1, 0, self.node_s.shape[0] - 1)
         a = self.node_s[k]
         half = (s - a) / 2
-        nodes = a[..., None] + half[..., None] * (1.0 + jnp.asarray(_GL_X))
-        psi = self._heading(nodes)
-        w = jnp.asarray(_GL_W) * half[..., None]
-        return self.node_xy[k] + jnp.stack([jnp.sum(w * jnp.cos(psi), -1), jnp.sum(w * jnp.sin(psi), -1)], -1)
+        nodes = a[..., None] + half[..., None] * (1.0 + xp.asarray(_GL_X, a.dtype))
+        psi = self._heading(nodes, xp)
+        w = xp.asarray(_GL_W, a.dtype) * half[..., None]
+        return self.node_xy[k] + xp.stack([xp.sum(w * xp.cos(psi), -1), xp.sum(w * xp.sin(psi), -1)], -1)
 
     def at(self, s):
         """``(xy (..., 2), heading (...), curvature (...))`` at arc length ``s`` (any shape), vectorised."""
-        return _evaluate(self, device_array(s), "at")
+        return _evaluate(self, s, "at")
 
-    def _at(self, s):
-        return self._position(s), self._heading(s), self._curvature(s)
+    def _at(self, s, xp=jnp):
+        return self._position(s, xp), self._heading(s, xp), self._curvature(s, xp)
+
+
+def _evaluate(track: Track, s, what: str):
+    """``track._{what}(s)``: in NumPy on the host when the track and ``s`` are concrete (in the track's dtype,
+    returned as JAX arrays), else by :func:`_traced`. An eager call had compiled a program for every shape of
+    ``s`` (0.07–0.15 s a first call: building a track evaluates its headings, a figure its positions)."""
+    if array_namespace(s, *jax.tree.leaves(track)) is np:
+        host = jax.tree.map(np.asarray, track)
+        return jax.tree.map(device_array, getattr(host, f"_{what}")(np.asarray(s, host.s0.dtype), np))
+    return _traced(track, device_array(s), what)
 
 
 @quick_jit(static_argnames=("what",))
-def _evaluate(track: Track, s, what: str):
+def _traced(track: Track, s, what: str):
     return getattr(track, f"_{what}")(s)
 
 

@@ -13,6 +13,7 @@ from scipy.integrate import solve_ivp
 import jaxbeam as jb
 from jaxbeam import track as track_module
 from jaxbeam._compile import bucket
+from tests.helpers import lowered_programs
 
 
 @pytest.fixture(scope="module")
@@ -170,7 +171,24 @@ def test_padding_to_size_buckets_changes_no_value_and_shares_programs():
         [jb.Straight(3.0), jb.Corner(0.8, 1.2), jb.Straight(1.5), jb.Corner(1.2, -0.9), jb.Straight(1.0)]
     )
     assert jax.tree.map(jnp.shape, other) == jax.tree.map(jnp.shape, track)
-    before = track_module._evaluate._cache_size()
-    other.position(s)
-    assert track_module._evaluate._cache_size() == before  # one program for both tracks
+    position = jax.jit(lambda t, s: t.position(s))
+    np.testing.assert_allclose(position(track, s), track.position(s), rtol=0, atol=1e-14)  # compiled: ±1 ulp
+    np.testing.assert_allclose(position(other, s), other.position(s), rtol=0, atol=1e-14)
+    assert position._cache_size() == 1  # one program for both tracks
+
+
+@pytest.mark.parametrize("dtype", [jnp.float64, jnp.float32])
+def test_concrete_evaluation_on_the_host_equals_the_traced_one(track, dtype):
+    """A concrete track at concrete arc lengths is evaluated in NumPy (nothing compiled), in the track's dtype,
+    as JAX arrays: the traced evaluation's values, before the start, inside, at the joins and past the end."""
+    track = jax.tree.map(lambda x: jnp.asarray(x, dtype), track)
+    s = np.concatenate([np.linspace(-0.5, float(track.length) + 0.5, 257), track.piece_starts, [np.inf]])
+    for name in ("position", "heading", "curvature", "at"):
+        programs = lowered_programs()
+        host = getattr(track, name)(s)
+        assert lowered_programs() == programs, name  # on the host
+        traced = jax.jit(lambda s, name=name: getattr(track, name)(s))(jnp.asarray(s, dtype))
+        for a, b in zip(jax.tree.leaves(host), jax.tree.leaves(traced), strict=True):
+            assert isinstance(a, jax.Array) and a.dtype == dtype and a.shape == b.shape, name
+            np.testing.assert_allclose(a, b, rtol=0, atol=200 * float(jnp.finfo(dtype).eps), err_msg=name)
     assert [bucket(n, track_module.SHORTEST_PIECES) for n in (1, 8, 9, 16, 17)] == [8, 8, 16, 16, 32]
