@@ -92,13 +92,16 @@ def evaluate(knots, coeffs, t, order: int):
     Returns:
         A tuple of ``order + 1`` arrays, each ``t.shape + trailing``: p, ṗ, p̈, … (derivatives 0 outside).
 
-    Concrete ``knots``, ``coeffs`` and ``t`` are evaluated in NumPy, in the knots' dtype (JAX arrays returned):
-    an eager call compiled a program for every shape of ``t`` (~0.1 s each in a first call, lowered again in
-    every process), for host arithmetic of microseconds to a few milliseconds. In a trace it is ``jax.numpy``.
+    Concrete ``knots``, ``coeffs`` and ``t`` are evaluated in NumPy, in the dtype JAX would promote them to (JAX
+    arrays returned): an eager call compiled a program for every shape of ``t`` (~0.1 s each in a first call,
+    lowered again in every process), for host arithmetic of microseconds to a few milliseconds. In a trace it is
+    ``jax.numpy``.
     """
     if array_namespace(knots, coeffs, t) is np:
-        knots, coeffs = np.asarray(knots), np.asarray(coeffs)
-        return tuple(device_array(x) for x in _horner(np, knots, coeffs, np.asarray(t, knots.dtype), int(order)))
+        t = np.asarray(t) if isinstance(t, list | tuple) else t  # a Python number stays weakly typed
+        dtype = jnp.result_type(knots, coeffs, t)  # canonical: float32 without x64, as jnp.asarray would give
+        knots, coeffs, t = (np.asarray(x, dtype) for x in (knots, coeffs, t))
+        return tuple(device_array(x) for x in _horner(np, knots, coeffs, t, int(order)))
     return _evaluate(knots, coeffs, jnp.asarray(t), int(order))
 
 

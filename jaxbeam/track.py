@@ -174,12 +174,15 @@ class Track:
 
 
 def _evaluate(track: Track, s, what: str):
-    """``track._{what}(s)``: in NumPy on the host when the track and ``s`` are concrete (in the track's dtype,
-    returned as JAX arrays), else by :func:`_traced`. An eager call had compiled a program for every shape of
-    ``s`` (0.07–0.15 s a first call: building a track evaluates its headings, a figure its positions)."""
+    """``track._{what}(s)``: in NumPy on the host when the track and ``s`` are concrete (in the dtype JAX would
+    promote them to, returned as JAX arrays), else by :func:`_traced`. An eager call had compiled a program for
+    every shape of ``s`` (0.07–0.15 s a first call: building a track evaluates its headings, a figure its
+    positions)."""
     if array_namespace(s, *jax.tree.leaves(track)) is np:
-        host = jax.tree.map(np.asarray, track)
-        return jax.tree.map(device_array, getattr(host, f"_{what}")(np.asarray(s, host.s0.dtype), np))
+        s = np.asarray(s) if isinstance(s, list | tuple) else s  # a Python number stays weakly typed
+        dtype = jnp.result_type(s, *jax.tree.leaves(track))  # canonical: float32 without x64
+        host = jax.tree.map(lambda x: np.asarray(x, dtype), track)
+        return jax.tree.map(device_array, getattr(host, f"_{what}")(np.asarray(s, dtype), np))
     return _traced(track, device_array(s), what)
 
 

@@ -51,19 +51,22 @@ def test_evaluation_on_either_side_of_the_switch_is_the_same():
 @pytest.mark.parametrize("dtype", [jnp.float64, jnp.float32])
 def test_concrete_evaluation_on_the_host_equals_the_traced_one(dtype):
     """Concrete knots, coefficients and times are evaluated in NumPy (no program compiled per shape): the values
-    are the traced evaluation's, in the knots' dtype, as JAX arrays, on padded pieces and outside the range too."""
+    are the traced evaluation's, in its dtype, as JAX arrays, on padded pieces and outside the range too; float64
+    times with float32 knots promote as in JAX."""
     rng = np.random.default_rng(5)
     knots = np.concatenate([[0.0], np.cumsum(rng.uniform(0.1, 1.0, 11))])
     coeffs = rng.normal(size=(11, 5, 2))
     knots, coeffs = padded(knots, coeffs)  # 16 pieces, 5 of them zero-length
     knots, coeffs = jnp.asarray(knots, dtype), jnp.asarray(coeffs, dtype)
     t = np.concatenate([[-1.0], np.sort(rng.uniform(0.0, float(knots[-1]), 40)), np.asarray(knots), [99.0]])
+    t = t.astype(dtype)
     programs = _evaluate._cache_size()
     host = evaluate(knots, coeffs, t, 3)
     assert _evaluate._cache_size() == programs  # on the host: nothing compiled
-    traced = jax.jit(lambda k, c, t: evaluate(k, c, t, 3))(knots, coeffs, jnp.asarray(t, dtype))
+    traced = jax.jit(lambda k, c, t: evaluate(k, c, t, 3))(knots, coeffs, jnp.asarray(t))
     for a, b in zip(host, traced, strict=True):
         assert isinstance(a, jax.Array) and a.dtype == dtype and a.shape == (t.size, 2)
         scale = float(jnp.max(jnp.abs(b))) + 1.0
         np.testing.assert_allclose(a, b, rtol=0, atol=scale * 8 * float(jnp.finfo(dtype).eps))
     assert float(jnp.max(jnp.abs(host[1][0]))) == 0.0 and float(jnp.max(jnp.abs(host[3][-1]))) == 0.0  # at rest
+    assert evaluate(knots, coeffs, t.astype(np.float64), 1)[0].dtype == jnp.float64  # JAX's promotion (x64 on)

@@ -179,10 +179,11 @@ def test_padding_to_size_buckets_changes_no_value_and_shares_programs():
 
 @pytest.mark.parametrize("dtype", [jnp.float64, jnp.float32])
 def test_concrete_evaluation_on_the_host_equals_the_traced_one(track, dtype):
-    """A concrete track at concrete arc lengths is evaluated in NumPy (nothing compiled), in the track's dtype,
-    as JAX arrays: the traced evaluation's values, before the start, inside, at the joins and past the end."""
+    """A concrete track at concrete arc lengths is evaluated in NumPy (nothing compiled), in the traced dtype, as
+    JAX arrays: the traced evaluation's values, before the start, inside, at the joins and past the end."""
     track = jax.tree.map(lambda x: jnp.asarray(x, dtype), track)
     s = np.concatenate([np.linspace(-0.5, float(track.length) + 0.5, 257), track.piece_starts, [np.inf]])
+    s = s.astype(dtype)
     for name in ("position", "heading", "curvature", "at"):
         programs = lowered_programs()
         host = getattr(track, name)(s)
