@@ -47,7 +47,8 @@ def piece_index(knots, t):
     programs of unpadded pieces are what they were: a one-piece profile's index folds to 0). By comparison with
     every knot while times × knots ≤ :data:`COMPARE_ALL_MAX` (a rollout's few times, a few dozen knots: cheaper
     than a binary-search loop, and faster to compile), by binary search beyond (a profile of 200 spans sampled at
-    2 001 times: 400 000 comparisons against 8 steps of a search; the same index either way)."""
+    2 001 times: 400 000 comparisons against 8 steps of a search; the same index either way). Concrete knots and
+    times take NumPy's binary search on the host (:func:`evaluate`)."""
     xp = array_namespace(knots, t)
     if xp is np:  # concrete: NumPy's binary search, the same index
         k = np.searchsorted(np.asarray(knots), np.asarray(t), side="right") - 1

@@ -93,10 +93,11 @@ class Track:
     (P,) in 1/m, start heading ``psi0`` (P,) in rad, and position nodes ``node_s`` (K,), ``node_xy`` (K, 2).
 
     Build one with :func:`make_track` or :func:`corner_track`; it is a pytree of arrays (jit/vmap friendly).
-    Its evaluations run through one jitted function (inlined into a caller's trace), so an eager call compiles
-    one program per shape instead of one per operation. The builders pad P and K to powers of two (≥ 8, ≥ 64): a padded
-    piece has ``s0`` = +∞ and length 0, a padded node ``node_s`` = +∞ (evaluations never reach them), so every
-    track with as many pieces and nodes in its bucket shares one compiled program.
+    Its evaluations are written once over the array namespace: an eager call on a concrete track runs in NumPy
+    (nothing compiled), one inside a trace through one jitted function (inlined into the caller's program). The
+    builders pad P and K to powers of two (≥ 8, ≥ 64): a padded piece has ``s0`` = +∞ and length 0, a padded node
+    ``node_s`` = +∞ (evaluations never reach them), so every track with as many pieces and nodes in its bucket
+    shares one compiled program.
     """
 
     s0: jax.Array
