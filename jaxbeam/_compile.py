@@ -70,10 +70,11 @@ def device_array(x, dtype=None) -> jax.Array:
 
 
 def array_namespace(*arrays):
-    """``numpy`` when every one of ``arrays`` is concrete, ``jax.numpy`` when any is a tracer: set-up arithmetic
-    written once runs on the host for concrete values (no program compiled per operation and shape) and inside
-    a caller's trace otherwise. Wrap a NumPy result in :func:`device_array` to hand it back as a JAX array."""
-    return jnp if any(isinstance(x, jax.core.Tracer) for x in arrays) else np
+    """``numpy`` when every leaf of ``arrays`` (arrays, numbers, lists or pytrees of them) is concrete,
+    ``jax.numpy`` when any is a tracer: set-up arithmetic written once runs on the host for concrete values (no
+    program compiled per operation and shape) and inside a caller's trace otherwise. Wrap a NumPy result in
+    :func:`device_array` to hand it back as a JAX array."""
+    return jnp if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(arrays)) else np
 
 
 def top_level() -> bool:

@@ -51,7 +51,8 @@ def piece_index(knots, t):
     times take NumPy's binary search on the host (:func:`evaluate`)."""
     xp = array_namespace(knots, t)
     if xp is np:  # concrete: NumPy's binary search, the same index
-        k = np.searchsorted(np.asarray(knots), np.asarray(t), side="right") - 1
+        knots = np.asarray(knots)
+        k = np.searchsorted(knots, np.asarray(t), side="right") - 1
     else:
         comparisons = knots.shape[0] * max(int(np.prod(jnp.shape(t))), 1)
         method = "compare_all" if comparisons <= COMPARE_ALL_MAX else "scan"

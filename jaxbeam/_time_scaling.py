@@ -85,8 +85,15 @@ def _rows(c, duration, table, basis, limits):
     """:func:`constraint_rows` in NumPy when ``c``, ``duration``, the table and the limits are all concrete
     (CasADi's re-checks and time-scalings: no program to compile, and none for each new count of check points),
     in ``jax.numpy`` inside a trace (the JAX backends' gradients): one chain of arithmetic for both."""
-    limit_values = (limits.max_rate, limits.max_accel, limits.max_jerk)
-    xp = array_namespace(c, duration, *jax.tree.leaves(table), *limit_values)
+    bounds = (limits.max_rate, limits.max_accel, limits.max_jerk)
+    xp = array_namespace(c, duration, table, [getattr(basis, name) for name in ("S", "B0", "B1", "B2")], bounds)
+    if xp is np:  # JAX arrays in NumPy arithmetic would stage eager programs (a table's slice, a limit's divide)
+
+        def host(x):
+            return np.asarray(x) if isinstance(x, jax.Array) else x  # a Python number stays weakly typed
+
+        table, bounds, duration = jax.tree.map(host, (table, bounds, duration))
+    max_rate, max_accel, max_jerk = bounds
     c = xp.asarray(c)
 
     def times(name):  # dense products: one GEMM when vmapped over formations (gathers/scatters are slow)
@@ -94,14 +101,14 @@ def _rows(c, duration, table, basis, limits):
 
     v = times("B0")[:, None, None]
     a = (times("B1") / duration)[:, None, None]
-    j = None if limits.max_jerk is None else (times("B2") / duration**2)[:, None, None]
+    j = None if max_jerk is None else (times("B2") / duration**2)[:, None, None]
     kinds = (table.g, table.dg) if j is None else (table.g, table.dg, table.ddg)  # g'' only where it is used: a
     # gradient through the path table then never differentiates its third-order jets (~25% less to compile)
     g, dg, *ddg = interpolate(tuple(linear_cells(k) for k in kinds), table.s[1] - table.s[0], duration * times("S"))
     rate, accel, jerk = wheel_derivatives(g, dg, ddg[0] if ddg else None, v, a, j)
-    rows = [rate / limits.max_rate, accel / limits.max_accel]
+    rows = [rate / max_rate, accel / max_accel]
     if jerk is not None:
-        rows.append(jerk / limits.max_jerk)
+        rows.append(jerk / max_jerk)
     x = xp.stack(rows)
     return xp.stack([x - 1.0, -x - 1.0], -1).reshape(-1)
 
@@ -109,8 +116,9 @@ def _rows(c, duration, table, basis, limits):
 class CheckPoints(NamedTuple):
     """A :class:`~jaxbeam._spline.SplineBasis`' matrices at its check points as arrays, padded to a multiple of
     PAD rows by repeating the last point (a repeated row changes no maximum, and gets a zero multiplier): a
-    pytree, so a jitted re-check compiles once per padded size rather than once per set of points (the CasADi
-    refinement makes a new set every solve). ``device`` is the interface :func:`constraint_rows` reads."""
+    pytree, so a jitted function of the rows (:func:`weighted_rows`' gradient) compiles once per padded size
+    rather than once per set of points (the CasADi refinement makes a new set every solve). ``device`` is the
+    interface :func:`constraint_rows` reads in a trace."""
 
     S: jax.Array
     B0: jax.Array
@@ -127,7 +135,7 @@ PAD = 64
 
 @functools.lru_cache(maxsize=4)
 def check_points(basis: _spline.SplineBasis) -> CheckPoints:
-    """:class:`CheckPoints` of ``basis`` (cached: the solves re-check the same dense grid several times)."""
+    """:class:`CheckPoints` of ``basis`` (cached: a gradient is often taken on the same points again)."""
     p = basis.tau.size
     index = np.minimum(np.arange(p + (-p % PAD)), p - 1)
     return CheckPoints(*(device_array(getattr(basis, name)[index]) for name in CheckPoints._fields))
@@ -290,7 +298,9 @@ def _profile_excess(knots, coeffs, table, limits, tau):
         worst = xp.maximum(worst, xp.max(xp.abs(jerk)) / limits.max_jerk)
     if limits.max_speed is not None:
         worst = xp.maximum(worst, xp.max(xp.abs(v)) / limits.max_speed)
-    return worst - 1.0
+    # a diverged profile holds no limit: +inf on both paths (XLA's max may skip a NaN that NumPy's propagates)
+    finite = xp.all(xp.isfinite(xp.stack([s, v, a, j])))
+    return xp.where(finite, worst - 1.0, xp.inf)
 
 
 # a batch of more than QUICK_BATCH profiles, one program: XLA's defaults (throughput); fewer run on the host

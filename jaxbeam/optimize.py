@@ -410,6 +410,8 @@ def _profile_and_samples(breaks, c, duration):
 def _in_dtype(status, message, violation, profile):
     """A converged status becomes LIMITS_VIOLATED when the returned profile, re-checked as stored in its own
     dtype, exceeds a limit (e.g. float32 round-off near rest); the message says by how much and what to do."""
+    if status is Status.CONVERGED and not np.isfinite(violation):  # NaN or inf somewhere in the profile
+        return Status.FAILED, f"the returned profile is not finite (NaN or inf values): {Status.FAILED.advice}"
     if status is Status.CONVERGED and violation > TOLERANCE:
         dtype = np.dtype(profile.knots.dtype).name
         return Status.LIMITS_VIOLATED, (

@@ -53,7 +53,10 @@ def cell(s, ds, n):
     ``ds`` are concrete (see :func:`interpolate`)."""
     xp = array_namespace(s, ds)
     x = xp.clip(xp.asarray(s) / xp.asarray(ds), 0.0, n - 1.0)
-    k = xp.clip(xp.floor(x).astype(xp.int32), 0, n - 2)
+    if xp is np:  # NaN (a diverged profile) takes some cell and stays NaN in u, as in JAX: no cast warning
+        k = np.clip(np.floor(np.nan_to_num(x)).astype(np.int32), 0, n - 2)
+    else:
+        k = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, n - 2)
     return k, x - k.astype(x.dtype)
 
 

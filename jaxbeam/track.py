@@ -161,9 +161,9 @@ class Track:
         k = xp.clip(xp.searchsorted(self.node_s, s, side="right") - 1, 0, self.node_s.shape[0] - 1)
         a = self.node_s[k]
         half = (s - a) / 2
-        nodes = a[..., None] + half[..., None] * (1.0 + xp.asarray(_GL_X, a.dtype))
+        nodes = a[..., None] + half[..., None] * (1.0 + xp.asarray(_GL_X))
         psi = self._heading(nodes, xp)
-        w = xp.asarray(_GL_W, a.dtype) * half[..., None]
+        w = xp.asarray(_GL_W) * half[..., None]
         return self.node_xy[k] + xp.stack([xp.sum(w * xp.cos(psi), -1), xp.sum(w * xp.sin(psi), -1)], -1)
 
     def at(self, s):

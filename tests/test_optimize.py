@@ -552,7 +552,7 @@ def test_a_casadi_solve_at_new_spans_compiles_only_its_start(solved, formation, 
     programs = lowered_programs()
     res = opt.time_optimal(formation, track, LIMITS, backend="casadi", spans=37)
     assert res.status is opt.Status.CONVERGED and res.max_violation <= 1e-6, res.message
-    assert lowered_programs() - programs == 1
+    assert lowered_programs() - programs <= 1  # none if another test has solved at 37 spans
 
 
 def test_casadi_first_solve_stops_loose_and_ends_at_the_tight_optimum(solved, formation, track):

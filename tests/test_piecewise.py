@@ -70,3 +70,5 @@ def test_concrete_evaluation_on_the_host_equals_the_traced_one(dtype):
         np.testing.assert_allclose(a, b, rtol=0, atol=scale * 8 * float(jnp.finfo(dtype).eps))
     assert float(jnp.max(jnp.abs(host[1][0]))) == 0.0 and float(jnp.max(jnp.abs(host[3][-1]))) == 0.0  # at rest
     assert evaluate(knots, coeffs, t.astype(np.float64), 1)[0].dtype == jnp.float64  # JAX's promotion (x64 on)
+    listed = jax.jit(lambda x: evaluate(knots, coeffs, [x, t[5]], 1))(t[3])  # a tracer in a list: traced
+    np.testing.assert_allclose(listed[1], host[1][np.array([3, 5])], rtol=0, atol=8 * float(jnp.finfo(dtype).eps))

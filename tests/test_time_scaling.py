@@ -13,6 +13,7 @@ from jaxbeam import _spline
 from jaxbeam._compile import QUICK_BATCH
 from jaxbeam._time_scaling import (
     Gains,
+    check_points,
     constraint_rows,
     log_slowdowns,
     profile_violation,
@@ -109,12 +110,16 @@ def test_concrete_rows_are_computed_on_the_host_as_in_a_trace(case):
     """Concrete inputs: the rows in NumPy, returned as a JAX array, equal to the traced (jitted) rows."""
     table, spans, c, duration = case
     basis = _spline.basis(spans, 7)  # a count of points no other test uses: eager programs would be new ones
+    c, limits = jnp.asarray(c), LIMITS.traced()  # JAX arrays in, as a user's (the table's are too)
     programs = lowered_programs()
-    host = constraint_rows(jnp.asarray(c), duration, table, basis, LIMITS)
+    host = constraint_rows(c, duration, table, basis, limits)
     assert lowered_programs() == programs  # on the host: nothing compiled
-    traced = jax.jit(lambda c, d: constraint_rows(c, d, table, basis, LIMITS))(jnp.asarray(c), duration)
+    traced = jax.jit(lambda c, d: constraint_rows(c, d, table, basis, limits))(c, duration)
     assert isinstance(host, jax.Array) and host.shape == traced.shape
     np.testing.assert_allclose(host, traced, rtol=1e-13, atol=1e-13)
+    points = check_points(basis)  # traced check points with everything else concrete: the traced path
+    padded = jax.jit(lambda p: constraint_rows(c, duration, table, p, limits))(points).reshape(3, -1, 2, 2, 2)
+    np.testing.assert_allclose(padded[:, : basis.tau.size].reshape(-1), host, rtol=1e-13, atol=1e-13)
 
 
 def test_profile_violation_is_the_same_on_the_host_and_by_the_batch_program(case):
@@ -126,6 +131,7 @@ def test_profile_violation_is_the_same_on_the_host_and_by_the_batch_program(case
     shapes = c * rng.uniform(0.8, 1.2, (count, c.size))
     breaks = _spline.uniform_breaks(spans)
     durations = duration * rng.uniform(0.5, 2.0, count)  # some too fast for the limits, some slow enough
+    shapes[2, 3] = np.nan  # a diverged profile: no limit holds, on either path
     batch = _spline.to_profile(np.broadcast_to(breaks, (count, spans + 1)), shapes, durations)
     tables = jax.tree.map(lambda x: jnp.broadcast_to(x, (count, *x.shape)), table)
     profiles = [_spline.to_profile(breaks, x, d) for x, d in zip(shapes, durations, strict=True)]
@@ -137,4 +143,4 @@ def test_profile_violation_is_the_same_on_the_host_and_by_the_batch_program(case
     many = profile_violation(batch, tables, LIMITS)  # the program
     np.testing.assert_allclose(few, one[:QUICK_BATCH], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(many, one, rtol=1e-12, atol=1e-12)
-    assert min(one) < 0 < max(one)
+    assert one[2] == np.inf and min(one) < 0 < max(np.delete(one, 2)) < np.inf

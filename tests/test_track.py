@@ -190,6 +190,8 @@ def test_concrete_evaluation_on_the_host_equals_the_traced_one(track, dtype):
         assert lowered_programs() == programs, name  # on the host
         traced = jax.jit(lambda s, name=name: getattr(track, name)(s))(jnp.asarray(s, dtype))
         for a, b in zip(jax.tree.leaves(host), jax.tree.leaves(traced), strict=True):
-            assert isinstance(a, jax.Array) and a.dtype == dtype and a.shape == b.shape, name
+            assert isinstance(a, jax.Array) and a.dtype == b.dtype and a.shape == b.shape, name
             np.testing.assert_allclose(a, b, rtol=0, atol=200 * float(jnp.finfo(dtype).eps), err_msg=name)
+    listed = jax.jit(lambda x: track.heading([x, s[5]]))(s[3])  # a tracer in a list: the traced path
+    np.testing.assert_allclose(listed, track.heading(s[np.array([3, 5])]), rtol=0, atol=8 * float(jnp.finfo(dtype).eps))
     assert [bucket(n, track_module.SHORTEST_PIECES) for n in (1, 8, 9, 16, 17)] == [8, 8, 16, 16, 32]
