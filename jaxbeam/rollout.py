@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam import _checks, integrators
-from jaxbeam._compile import bucket, device_array, quick_jit, top_level
+from jaxbeam._compile import array_namespace, bucket, device_array, quick_jit, top_level
 from jaxbeam._numerics import safe_norm
 from jaxbeam._pytree import pytree_dataclass
 from jaxbeam.formation import Formation
@@ -315,10 +315,18 @@ def _ik_rollout(formation, motion, beta_f0, dt, n_steps, integrator, order, leng
 _bucketed_rollout = quick_jit(_ik_rollout, static_argnames=("integrator", "order", "length"))
 
 
-@quick_jit(static_argnames=("n",))
 def _leading(tree, n: int):
-    """The first ``n`` rows of every leaf with rows (one small program per (bucket, n))."""
-    return jax.tree.map(lambda x: x[:n] if x.ndim else x, tree)
+    """The first ``n`` rows of every leaf with rows: copied on the host when concrete (a program for each
+    (bucket, n), ~35 ms apiece in a first call and again for every new step count, had done the copy), in the
+    caller's trace otherwise."""
+    host = array_namespace(tree) is np
+
+    def cut(x):
+        if not x.ndim:
+            return x
+        return device_array(np.asarray(x)[:n]) if host else x[:n]
+
+    return jax.tree.map(cut, tree)
 
 
 def rollout_steps(formation, motion, beta_f0, dt, n_steps: int, integrator, order: int = 2) -> Trajectory:
@@ -514,10 +522,16 @@ def _emulation(formation, traj, n_samples, integrator):
 _bucketed_emulation = quick_jit(_emulation, static_argnames=("integrator",))
 
 
-@quick_jit(static_argnames=("length",))
 def _padded(tree, length: int):
-    """Every leaf's rows padded with zeros to ``length`` (one small program per (count, bucket))."""
-    return jax.tree.map(lambda x: jnp.pad(x, [(0, length - x.shape[0])] + [(0, 0)] * (x.ndim - 1)), tree)
+    """Every leaf's rows padded with zeros to ``length``: on the host when concrete (as :func:`_leading`), in the
+    caller's trace otherwise."""
+    xp = array_namespace(tree)
+
+    def pad(x):
+        x = xp.pad(xp.asarray(x), [(0, length - x.shape[0])] + [(0, 0)] * (x.ndim - 1))
+        return device_array(x) if xp is np else x
+
+    return jax.tree.map(pad, tree)
 
 
 def emulate(formation: Formation, traj: Trajectory, *, integrator="rk4") -> Emulation:

@@ -10,7 +10,7 @@ from scipy.integrate import solve_ivp
 import jaxbeam as jb
 from jaxbeam.integrators import RK4
 from jaxbeam.rollout import length_bucket, rollout_steps
-from tests.helpers import cut_profile
+from tests.helpers import cut_profile, lowered_programs
 
 
 def test_rollout_of_path_motion_is_simulate_bit_for_bit(short_course):
@@ -120,6 +120,19 @@ def test_second_call_does_not_recompile(course, paper_run):
     jb.simulate(jb.Formation(hitch_offset=0.2, half_track=0.1), track, prof, dt=0.01)
     jb.rollout(jb.Formation(wheel_radius=0.04), jb.PathMotion(track, prof), dt=0.01)
     assert rollout_steps._cache_size() == before
+
+
+def test_a_new_step_count_in_the_bucket_lowers_no_program(course, paper_run):
+    """A rollout and its emulation at another dt in the same length bucket lower nothing: their rows are cut to
+    the count and padded back on the host (a small program for each count had done it)."""
+    track, prof = course
+    f, traj, _ = paper_run
+    programs = lowered_programs()
+    other = jb.simulate(f, track, prof, dt=0.0102)
+    emulation = jb.emulate(f, other)
+    assert lowered_programs() == programs
+    assert other.t.shape[0] != traj.t.shape[0] and length_bucket(other.t.shape[0]) == length_bucket(traj.t.shape[0])
+    assert emulation.pose.shape == other.pose.shape and isinstance(emulation.pose, jax.Array)
 
 
 def test_top_level_rollouts_share_a_program_per_length_bucket_and_equal_the_scan(short_course):
