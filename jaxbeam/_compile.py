@@ -30,7 +30,7 @@ run as one :func:`quick_jit` program (``assess``, ``clearance``, ``footprint_pol
 host is written once over the array namespace (:func:`array_namespace`) and runs in NumPy when nothing is traced:
 track and piecewise-polynomial evaluations, the path-table lookup, the CasADi backend's limit rows, and the
 samples and re-checks of at most :data:`QUICK_BATCH` profiles (:func:`on_host`, :func:`host_rows`); a first
-CasADi call at 500 spans compiled 7 programs and now 2, 3.1–3.3 s → 2.4–2.5 s. Counted from JAX's compile log in
+CasADi call at 500 spans compiled 7 programs and now 2, 3.1–3.3 s → 2.4–2.7 s. Counted from JAX's compile log in
 fresh processes (``tests/test_compile.py`` keeps the first), with the lowering and compile times that log gives:
 ``jaxbeam simulate`` compiled 73 programs, 63 of them one-operation ones, and now 10; building, simulating,
 emulating and assessing the paper's scenario in a script 56 (50) and now 7. The first ``assess`` of a rollout took

@@ -82,8 +82,8 @@ def constraint_rows(c, duration, table, basis: _spline.SplineBasis, limits):
 
 
 def _rows(c, duration, table, basis, limits):
-    """:func:`constraint_rows` in NumPy when ``c``, ``duration``, the table and the limits are all concrete
-    (CasADi's re-checks and time-scalings: no program to compile, and none for each new count of check points),
+    """:func:`constraint_rows` in NumPy when ``c``, ``duration``, the table, the basis and the limits are all
+    concrete (CasADi's re-checks and time-scalings: no program to compile, nor one for each count of points),
     in ``jax.numpy`` inside a trace (the JAX backends' gradients): one chain of arithmetic for both."""
     bounds = (limits.max_rate, limits.max_accel, limits.max_jerk)
     xp = array_namespace(c, duration, table, [getattr(basis, name) for name in ("S", "B0", "B1", "B2")], bounds)
