@@ -160,8 +160,7 @@ def on_host(rows: int, *trees) -> bool:
     than by a :func:`batch_jit` program: at top level, every leaf concrete, at most :data:`QUICK_BATCH` rows. A
     quick program's first call costs ~0.1–0.2 s of tracing, lowering and compiling (in every process: the
     persistent cache still lowers), against a few milliseconds of host arithmetic a row."""
-    leaves = jax.tree.leaves(trees)
-    return top_level() and int(rows) <= QUICK_BATCH and not any(isinstance(x, jax.core.Tracer) for x in leaves)
+    return top_level() and int(rows) <= QUICK_BATCH and array_namespace(trees) is np
 
 
 def host_rows(fun, batched):
