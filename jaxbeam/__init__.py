@@ -3,13 +3,15 @@
 The public surface, in the order data flows through it: formation → dh → constraints → kinematics →
 track/profile/motion → rollout → geometry (footprints, corridors, clearance) → metrics/sweep (grid) → optimize /
 control (``jb.control``: LQR from autodiff, disturbances, Monte Carlo) →
-commands/plot/cli (``jb.plot`` is imported on first use, so ``import jaxbeam`` does not import matplotlib).
+commands/plot/cli. ``jb.plot`` and ``jb.optimize`` are imported on first use: ``import jaxbeam`` imports neither
+matplotlib nor optax and CasADi (0.16 s of a 0.73 s import on a 2-core CPU, paid by every rollout, sweep and
+``jaxbeam simulate`` that optimises nothing).
 ``jb.paper`` holds the paper's closed forms as printed: a test oracle, not part of the model.
 """
 
 import importlib
 
-from jaxbeam import control, dh, optimize, path
+from jaxbeam import control, dh, path
 from jaxbeam import paper as paper  # the oracle: reachable as jb.paper, not in __all__
 from jaxbeam.batch import SweepMetrics, sweep
 from jaxbeam.cache import enable_compilation_cache
@@ -47,13 +49,20 @@ from jaxbeam.track import (
 __version__ = "0.1.0"
 
 
+_ON_FIRST_USE = ("optimize", "plot")  # matplotlib (import time, backends); optax and CasADi (import time)
+
+
 def __getattr__(name):
-    """``jb.plot`` on first use: matplotlib is imported only when a figure is wanted (import time and backends)."""
-    if name == "plot":
-        module = importlib.import_module("jaxbeam.plot")
-        globals()["plot"] = module
+    """``jb.plot`` and ``jb.optimize``, imported on first use (see the module docstring)."""
+    if name in _ON_FIRST_USE:
+        module = importlib.import_module(f"jaxbeam.{name}")
+        globals()[name] = module
         return module
     raise AttributeError(f"module 'jaxbeam' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted({*globals(), *_ON_FIRST_USE})
 
 
 __all__ = [

@@ -232,3 +232,18 @@ def test_import_jaxbeam_imports_matplotlib_only_when_jb_plot_is_used():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip() == "False True False Figure"
+
+
+def test_import_jaxbeam_imports_the_optimisers_only_when_jb_optimize_is_used():
+    """optax and CasADi (~0.16 s) wait for ``jb.optimize``; ``from jaxbeam import optimize`` is the same module, and
+    ``dir(jb)`` lists both deferred modules before their first use."""
+    code = (
+        "import sys, jaxbeam as jb; solvers = ('optax', 'casadi', 'jaxbeam.optimize'); "
+        "before = [m in sys.modules for m in solvers]; listed = {'optimize', 'plot'} <= set(dir(jb)); "
+        "from jaxbeam import optimize; "
+        "print(before, listed, [m in sys.modules for m in solvers], optimize is jb.optimize, "
+        "jb.optimize.time_optimal.__name__)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "[False, False, False] True [True, True, True] True time_optimal"
