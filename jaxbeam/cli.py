@@ -178,6 +178,16 @@ def _limits(sc, command: str, required: bool):
 
 
 def cmd_simulate(args) -> int:
+    from jaxbeam import _figure_helper
+
+    _figure_helper.start_ahead()  # the figures' helper starts and imports matplotlib while this process simulates
+    try:
+        return _simulate(args)
+    finally:
+        _figure_helper.discard()  # still waiting only when the command failed before its figures
+
+
+def _simulate(args) -> int:
     import jax
 
     import jaxbeam as jb
@@ -192,12 +202,27 @@ def cmd_simulate(args) -> int:
     limits = _limits(sc, "simulate", required=False)
     t0 = time.perf_counter()
     traj = jb.simulate(f, track, profile, dt, beta_f0=beta_f0, integrator=integrator)
-    emu = jb.emulate(f, traj, integrator=integrator)
     elapsed = time.perf_counter() - t0
-    report = jb.assess(f, traj, limits=limits)
-    commands = None if args.export_commands is None else _commands(f, traj, args, out)
     # peaks, columns and figures from NumPy copies: each eager jax.numpy op would compile a program of its own
-    traj, emu = jax.tree.map(np.asarray, (traj, emu))
+    samples = jax.tree.map(np.asarray, traj)
+    paper = args.config is None and args.peak_speed is None  # the paper's own scenario: titles say "Fig. N"
+    figures = plot.paper_figures(  # written by the helper while this process emulates and renders the animation
+        samples, out, formation=f, track=track, paper=paper, fmt=args.format, dpi=args.dpi, background=True
+    )
+    movie = []
+    try:
+        t0 = time.perf_counter()
+        emu = jax.tree.map(np.asarray, jb.emulate(f, traj, integrator=integrator))
+        elapsed += time.perf_counter() - t0
+        report = jb.assess(f, traj, limits=limits)
+        commands = None if args.export_commands is None else _commands(f, traj, args, out)
+        for message in report.warnings():
+            print(f"jaxbeam simulate: warning: {message}", file=sys.stderr)
+        if sc.output.get("animation", True) and not args.no_animation:
+            frames, fps = sc.output.get("frames", 120), sc.output.get("fps", 15)
+            movie = plot.animate(f, emu, out / "emulator.gif", frames=frames, fps=fps, track=track)
+    finally:  # the figures are complete (or their temporaries gone) whatever happened meanwhile
+        paths = figures.wait() + movie
     summary = {
         "formation": {
             k: np.asarray(getattr(f, k)).tolist()
@@ -206,13 +231,13 @@ def cmd_simulate(args) -> int:
         "track_length_m": float(track.length),
         "duration_s": float(profile.duration),
         "dt_s": float(dt),
-        "samples": int(traj.t.shape[0]),
+        "samples": int(samples.t.shape[0]),
         "integrator": str(integrator),
-        "peak_wheel_rate_rad_s": float(np.max(np.abs(traj.wheel_rates))),
-        "peak_wheel_accel_rad_s2": float(np.max(np.abs(traj.wheel_accel))),
-        "peak_wheel_jerk_rad_s3": float(np.max(np.abs(traj.wheel_jerk))),
-        "peak_abs_beta_f_rad": float(np.max(np.abs(traj.beta_f))),
-        "peak_speed_m_s": float(np.max(traj.speed)),
+        "peak_wheel_rate_rad_s": float(np.max(np.abs(samples.wheel_rates))),
+        "peak_wheel_accel_rad_s2": float(np.max(np.abs(samples.wheel_accel))),
+        "peak_wheel_jerk_rad_s3": float(np.max(np.abs(samples.wheel_jerk))),
+        "peak_abs_beta_f_rad": float(np.max(np.abs(samples.beta_f))),
+        "peak_speed_m_s": float(np.max(samples.speed)),
         "emulator_max_drift_m": float(emu.max_drift),
         "emulator_max_residual_m_s": float(np.max(emu.residual)),
         **report.as_dict(),
@@ -229,39 +254,26 @@ def cmd_simulate(args) -> int:
             commands_kind=str(args.commands_kind),
             commands_zoh_drift_m=float(commands.zoh_drift),
         )
-    for message in report.warnings():
-        print(f"jaxbeam simulate: warning: {message}", file=sys.stderr)
-    paper = args.config is None and args.peak_speed is None  # the paper's own scenario: titles say "Fig. N"
-    figures = plot.paper_figures(  # written by a helper process while this one renders the animation
-        traj, out, formation=f, track=track, paper=paper, fmt=args.format, dpi=args.dpi, background=True
-    )
-    movie = []
-    try:
-        if sc.output.get("animation", True) and not args.no_animation:
-            frames, fps = sc.output.get("frames", 120), sc.output.get("fps", 15)
-            movie = plot.animate(f, emu, out / "emulator.gif", frames=frames, fps=fps, track=track)
-    finally:  # the figures are complete (or their temporaries gone) whatever the animation did
-        paths = figures.wait() + movie
     columns = {
-        "t": traj.t,
-        "s": traj.s,
-        "speed": traj.speed,
-        "x_M": traj.pose[:, 0],
-        "y_M": traj.pose[:, 1],
-        "phi": traj.pose[:, 2],
-        "x_M_dot": traj.twist[:, 0],
-        "y_M_dot": traj.twist[:, 1],
-        "phi_dot": traj.twist[:, 2],
+        "t": samples.t,
+        "s": samples.s,
+        "speed": samples.speed,
+        "x_M": samples.pose[:, 0],
+        "y_M": samples.pose[:, 1],
+        "phi": samples.pose[:, 2],
+        "x_M_dot": samples.twist[:, 0],
+        "y_M_dot": samples.twist[:, 1],
+        "phi_dot": samples.twist[:, 2],
     }
     for i in range(f.n_robots):
-        columns[f"beta_{i + 1}f"] = traj.beta_f[:, i]
+        columns[f"beta_{i + 1}f"] = samples.beta_f[:, i]
         for j, wheel in enumerate("BC"):
-            columns[f"alpha_dot_{j + 1}{i + 1}_{wheel}"] = traj.wheel_rates[:, i, j]
+            columns[f"alpha_dot_{j + 1}{i + 1}_{wheel}"] = samples.wheel_rates[:, i, j]
     _csv(out / "trajectory.csv", list(columns), np.stack([np.asarray(c) for c in columns.values()], 1))
     with atomic_path(out / "trajectory.npz") as tmp:
         np.savez(
             tmp,
-            **{k: np.asarray(getattr(traj, k)) for k in traj.__dataclass_fields__},
+            **{k: np.asarray(getattr(traj, k)) for k in samples.__dataclass_fields__},
             emulated_pose=np.asarray(emu.pose),
             drift=np.asarray(emu.drift),
         )

@@ -19,8 +19,6 @@ import numbers
 import os
 import pickle
 import shutil
-import subprocess
-import sys
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -36,7 +34,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 from PIL import Image
 
-from jaxbeam import dh, geometry
+from jaxbeam import _figure_helper, dh, geometry
 from jaxbeam._compile import device_array, quick_jit
 from jaxbeam._io import atomic_path, commit, temporary_beside
 
@@ -554,17 +552,6 @@ def save(fig, path, *, dpi: int = 200) -> Path:
     return path
 
 
-# The helper process of PendingFigures: matplotlib only (the pickled figures import nothing of jaxbeam or JAX).
-_WRITER = """
-import pickle, sys
-import matplotlib
-with open(sys.argv[1], "rb") as fh:
-    with matplotlib.rc_context(pickle.load(fh)):
-        for fig, tmp, kwargs in pickle.load(fh):
-            fig.savefig(tmp, **kwargs)
-"""
-
-
 def _runtime_rc() -> dict:
     """The rcParams this process changed since matplotlib's import, for the helper (which reads the same
     matplotlibrc), and :func:`_save_rc`'s."""
@@ -580,7 +567,8 @@ class PendingFigures:
     """Figures being written by a helper Python process while the caller goes on (:func:`paper_figures` with
     ``background=True``; the CLI renders the animation meanwhile, one core each).
 
-    The helper imports matplotlib only and receives the figures pickled, with the rcParams changed in this process.
+    The helper (:mod:`jaxbeam._figure_helper`, possibly started ahead so that its start-up is already paid)
+    imports matplotlib only and receives the figures pickled, with the rcParams changed in this process.
     :meth:`wait` returns the paths once every file is written; each is renamed from a hidden temporary beside it, so
     none is ever seen half-written. If the figures do not pickle, the helper cannot start or it fails, :meth:`wait`
     writes them in this process instead: the same files either way. Call :meth:`wait` once the other work is done
@@ -596,14 +584,13 @@ class PendingFigures:
             with os.fdopen(fd, "wb") as fh:
                 pickle.dump(_runtime_rc(), fh)
                 pickle.dump([(fig, tmp, kw) for (fig, _, kw), tmp in zip(self._jobs, self._temps, strict=True)], fh)
-            self._process = subprocess.Popen(
-                [sys.executable, "-c", _WRITER, self._payload],
-                stdin=subprocess.DEVNULL,
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.PIPE,
-            )
         except (OSError, pickle.PicklingError, TypeError, AttributeError):  # written here by wait() instead
-            self._process = None
+            return
+        helper = _figure_helper.take()
+        if helper is not None and _figure_helper.hand(helper, self._payload):
+            self._process = helper
+        elif helper is not None:  # it could not be told where its payload is: wait() writes the figures here
+            _figure_helper.stop(helper)
 
     def wait(self) -> list[Path]:
         """Waits for the helper and returns the paths written, in the order given (the same list on later calls)."""
@@ -611,8 +598,7 @@ class PendingFigures:
             return self._paths
         helped = False
         if self._process is not None:
-            self._process.communicate()
-            helped = self._process.returncode == 0
+            helped = self._process.wait() == 0
         try:
             for (fig, path, kwargs), tmp in zip(self._jobs, self._temps, strict=True):
                 if not helped:

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import jaxbeam as jb
-from jaxbeam import cli
+from jaxbeam import _figure_helper, cli
 from jaxbeam.cli import main
 from jaxbeam.config import load_config, parse_config
 
@@ -261,11 +261,16 @@ def test_user_mistakes_give_one_line_and_exit_2(tmp_path, argv, toml, message):
     assert message in lines[0], lines[0]
 
 
-def test_unwritable_output_and_missing_config(tmp_path):
+def test_unwritable_output_and_missing_config(tmp_path, monkeypatch):
     blocker = tmp_path / "file"
     blocker.write_text("x")
+    started = []
+    start_ahead = _figure_helper.start_ahead
+    monkeypatch.setattr(_figure_helper, "start_ahead", lambda: (start_ahead(), started.append(_figure_helper._spare)))
     code, _, err = _run(["simulate", "--out", str(blocker / "sub")])
     assert code == 2 and "output directory" in err
+    # the figures' helper it started ahead is stopped with the command, not left waiting
+    assert started and started[0] is not None and started[0].returncode is not None and _figure_helper._spare is None
     code, _, err = _run(["simulate", "--config", str(tmp_path / "nope.toml"), "--out", str(tmp_path)])
     assert code == 2 and "cannot read" in err
     code, _, err = _run(["sweep", "--hitch-offset", "a:b", "--out", str(tmp_path)])

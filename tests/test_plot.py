@@ -20,7 +20,7 @@ from matplotlib.text import Text
 from PIL import Image
 
 import jaxbeam as jb
-from jaxbeam import plot
+from jaxbeam import _figure_helper, plot
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -326,11 +326,11 @@ def test_formats_dpi_names_and_bad_arguments(tmp_path, monkeypatch):
 
 
 def test_background_figures_equal_the_foreground_ones_and_fall_back_when_the_helper_fails(tmp_path, monkeypatch):
-    """paper_figures(background=True) writes the same bytes (SVG: no date, fixed salt) from a helper process, with
-    the rcParams changed in this process (svg.fonttype is read while saving), leaves no temporaries, and writes
-    the same files here when the helper cannot start or fails."""
+    """paper_figures(background=True) writes the same bytes (SVG: no date, fixed salt) from a helper process, new
+    or started ahead, with the rcParams changed in this process (svg.fonttype is read while saving), leaves no
+    temporaries, and writes the same files here when the helper cannot start or fails."""
     run = _fake(2)
-    dirs = {k: tmp_path / k for k in ("here", "helper", "no_python", "failing")}
+    dirs = {k: tmp_path / k for k in ("here", "helper", "ahead", "no_python", "failing")}
     for d in dirs.values():
         d.mkdir()
     with matplotlib.rc_context({"svg.fonttype": "none"}):  # text kept as <text>, not paths
@@ -338,16 +338,24 @@ def test_background_figures_equal_the_foreground_ones_and_fall_back_when_the_hel
         pending = plot.paper_figures(run, dirs["helper"], fmt="svg", dpi=20, background=True)
         assert isinstance(pending, plot.PendingFigures)
         helper = pending.wait()
+        _figure_helper.start_ahead()
+        started = _figure_helper._spare
+        ahead = plot.paper_figures(run, dirs["ahead"], fmt="svg", dpi=20, background=True)
+        assert ahead._process is started and _figure_helper._spare is None  # the waiting helper took the figures
+        ahead = ahead.wait()
     assert pending._process is not None and pending._process.returncode == 0  # the helper wrote them, no fallback
+    assert started.returncode == 0
     assert pending.wait() is helper  # waiting again returns the same list
-    assert [p.name for p in helper] == [p.name for p in here]
+    assert [p.name for p in helper] == [p.name for p in here] == [p.name for p in ahead]
     assert "<text" in here[1].read_text()
-    for a, b in zip(here, helper, strict=True):
-        assert a.read_bytes() == b.read_bytes(), a.name
-    monkeypatch.setattr(plot.sys, "executable", str(tmp_path / "no-such-python"))
-    fallback = plot.paper_figures(run, dirs["no_python"], fmt="svg", dpi=20, background=True).wait()
+    for a, b, c in zip(here, helper, ahead, strict=True):
+        assert a.read_bytes() == b.read_bytes() == c.read_bytes(), a.name
+    monkeypatch.setattr(_figure_helper.sys, "executable", str(tmp_path / "no-such-python"))
+    fallback = plot.paper_figures(run, dirs["no_python"], fmt="svg", dpi=20, background=True)
+    assert fallback._process is None
+    fallback = fallback.wait()
     monkeypatch.undo()
-    monkeypatch.setattr(plot, "_WRITER", "raise SystemExit(3)")
+    monkeypatch.setattr(_figure_helper, "CODE", "raise SystemExit(3)")
     failed = plot.paper_figures(run, dirs["failing"], fmt="svg", dpi=20, background=True).wait()
     for paths in (fallback, failed):
         assert [p.name for p in paths] == [p.name for p in here]
