@@ -51,6 +51,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax._src import core as _jax_core
 
+from jaxbeam import cache
+
 QUICK_COMPILE = {"xla_cpu_use_fusion_emitters": False, "xla_backend_optimization_level": 0}
 LOOP_COMPILE = {"xla_cpu_use_fusion_emitters": False}  # the classic emitters alone: LLVM optimises as usual
 
@@ -85,19 +87,28 @@ def top_level() -> bool:
     return bool(clean()) if clean is not None else False
 
 
-def quick_jit(fun=None, *, options=QUICK_COMPILE, **jit_kwargs):
+def quick_jit(fun=None, *, options=QUICK_COMPILE, persist: bool = False, **jit_kwargs):
     """``jax.jit`` compiled with ``options`` (:data:`QUICK_COMPILE` by default) when called at top level, plain
     ``jax.jit`` (inlined) when called inside a trace. Usable as ``@quick_jit`` or
     ``@quick_jit(static_argnames=...)``; the result has ``lower`` (the top-level program's), ``_cache_size`` and
-    ``__wrapped__`` like a jitted function."""
+    ``__wrapped__`` like a jitted function. ``persist=True``: a top-level call goes through the trace cache
+    while :func:`jaxbeam.enable_compilation_cache` has it on (:func:`jaxbeam.cache.call_persisted`): a later
+    process neither traces nor lowers it."""
     if fun is None:
-        return functools.partial(quick_jit, options=options, **jit_kwargs)
+        return functools.partial(quick_jit, options=options, persist=persist, **jit_kwargs)
     quick = jax.jit(fun, compiler_options=options, **jit_kwargs)
     plain = jax.jit(fun, **jit_kwargs)
+    static = tuple(jit_kwargs.get("static_argnames", ()))
+    if persist and set(jit_kwargs) - {"static_argnames"}:
+        raise TypeError(f"quick_jit(persist=True) takes static_argnames only, not {sorted(jit_kwargs)}")
 
     @functools.wraps(fun)
     def call(*args, **kwargs):
-        return (quick if top_level() else plain)(*args, **kwargs)
+        if not top_level():
+            return plain(*args, **kwargs)
+        if persist:
+            return cache.call_persisted(fun, quick, static, options, args, kwargs)
+        return quick(*args, **kwargs)
 
     call.lower = quick.lower
     call._cache_size = lambda: quick._cache_size() + plain._cache_size()

@@ -3,14 +3,18 @@
 ``pytree_dataclass`` makes a frozen dataclass whose fields are pytree children, except those listed as
 ``static`` (hashable configuration, part of the tree structure). Unflattening bypasses ``__init__`` so that
 validation in ``__post_init__`` runs only when a user builds an object, never when JAX rebuilds one from
-tracers, shapes or sentinels (``jax.tree.map(jnp.shape, formation)`` works).
+tracers, shapes or sentinels (``jax.tree.map(jnp.shape, formation)`` works). Each class is also registered for
+:mod:`jax.export`'s serialisation (its static fields as JSON), so a program taking or returning it can be stored
+by the trace cache (:mod:`jaxbeam.cache`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import jax
+from jax import export
 
 
 def pytree_dataclass(cls=None, *, static: tuple[str, ...] = ()):
@@ -36,6 +40,33 @@ def pytree_dataclass(cls=None, *, static: tuple[str, ...] = ()):
             return obj
 
         jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
+        _register_serialization(cls)
         return cls
 
     return wrap if cls is None else wrap(cls)
+
+
+def _static_to_json(aux) -> bytes:
+    return json.dumps(list(aux), allow_nan=True).encode()  # TypeError for a value JSON cannot hold: not stored
+
+
+def _static_from_json(data: bytes) -> tuple:
+    return tuple(json.loads(data))
+
+
+def _register_serialization(cls) -> None:
+    """Registers ``cls`` with :func:`jax.export.register_pytree_node_serialization` under its qualified name; a
+    JAX without it, or a name registered already (a module reloaded in a notebook), leaves it unregistered: such
+    a program is then traced in every process."""
+    register = getattr(export, "register_pytree_node_serialization", None)
+    if register is None:
+        return
+    try:
+        register(
+            cls,
+            serialized_name=f"{cls.__module__}.{cls.__qualname__}",
+            serialize_auxdata=_static_to_json,
+            deserialize_auxdata=_static_from_json,
+        )
+    except ValueError:
+        return

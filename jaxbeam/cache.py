@@ -1,4 +1,5 @@
-"""JAX's persistent compilation cache for jaxbeam's programs: a second process skips XLA's compile.
+"""Persistent caches for jaxbeam's programs: a second process skips XLA's compile and, for the rollout and the
+emulator, the trace as well.
 
 The command line turns it on (:func:`enable_compilation_cache`); in a notebook call it once, before the first
 rollout. The directory is, in order: the ``directory`` argument; the environment variable ``JAXBEAM_CACHE_DIR``
@@ -7,19 +8,41 @@ rollout. The directory is, in order: the ``directory`` argument; the environment
 ``~/.cache/jaxbeam/xla``. Entries are keyed by the program, the JAX/XLA versions and the device, so a stale entry
 is never used; the directory may be deleted at any time. The test suite sets ``JAXBEAM_CACHE_DIR=off`` (its own
 cache is configured by tests/conftest.py), so the command line leaves JAX's configuration alone there.
+
+JAX's cache is keyed by the lowered program, so a second process still traces and lowers every program before
+it finds the compiled one: the paper's rollout traces in 0.47 s and lowers in 0.15 s, and then loads in 0.24 s
+(2-core CPU). :func:`enable_compilation_cache` therefore also turns on jaxbeam's *trace cache*, in the
+subdirectory ``jaxbeam-traces``: a top-level call of a program built with ``quick_jit(..., persist=True)`` (the
+rollout and the emulator, :mod:`jaxbeam.rollout`) stores its traced and lowered program (a :mod:`jax.export`
+artefact: StableHLO, no Python code) on its first call and later processes call that instead of tracing. An
+entry is keyed by the program's name, its static arguments, the structure, shapes and dtypes of the others,
+JAX's tracing configuration, the JAX, jaxlib and device versions and a digest of jaxbeam's own source, so an
+edited jaxbeam, another JAX or another shape never meets a stale entry. A call whose arguments hold a class from
+outside jaxbeam (a user's own motion or integrator) is traced as usual. The entries are small (~50 kB); the
+directory may be deleted at any time.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import hashlib
+import inspect
 import os
+import tempfile
 from pathlib import Path
 
 import jax
+import jaxlib
+from jax import export
 
-__all__ = ["CACHE_ENV", "default_cache_dir", "enable_compilation_cache"]
+__all__ = ["CACHE_ENV", "TRACES", "default_cache_dir", "enable_compilation_cache", "trace_directory"]
 
 CACHE_ENV = "JAXBEAM_CACHE_DIR"
+TRACES = "jaxbeam-traces"  # the trace cache's subdirectory of the compilation cache's directory
 _OFF = ("", "0", "off", "false", "no")
+_FORMAT = "1"  # the layout of an entry's key: bump when it changes
+_traces: Path | None = None  # the trace cache's directory, once enable_compilation_cache has set it
 
 
 def default_cache_dir() -> Path | None:
@@ -72,4 +95,167 @@ def enable_compilation_cache(directory: str | os.PathLike | None = None, *, min_
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_time_s))
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    global _traces
+    _traces = path / TRACES
     return path
+
+
+def trace_directory() -> Path | None:
+    """The trace cache's directory (see the module docstring), or None while it is off: until
+    :func:`enable_compilation_cache` has turned the caches on in this process."""
+    return _traces
+
+
+# --- the trace cache -------------------------------------------------------------------------------------------
+
+
+@functools.cache
+def _source_digest() -> str:
+    """A digest of every module of the installed jaxbeam: an edited jaxbeam traces its programs anew."""
+    digest = hashlib.sha256()
+    for source in sorted(Path(__file__).parent.glob("*.py")):
+        digest.update(source.name.encode() + b"\0" + source.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
+def _tracing_configuration() -> str:
+    """JAX's configuration that changes what a trace gives (x64, dtype promotion, matmul precision, …): the values
+    JAX's own jit cache is keyed by, less any object without a stable repr. Empty when JAX does not say."""
+    try:
+        from jax._src import config as jax_config  # noqa: PLC0415 - internal; absent: the key says less
+
+        values = jax_config.trace_context()
+    except (ImportError, AttributeError):
+        return ""
+    return repr([repr(v) for v in values if " at 0x" not in repr(v)])
+
+
+def _environment() -> str:
+    device = jax.devices()[0]
+    versions = (jax.__version__, getattr(jaxlib, "__version__", ""))
+    return repr((_FORMAT, versions, device.platform, device.client.platform_version, device.device_kind))
+
+
+def _ours(value) -> bool:
+    """A value whose repr says all a trace depends on: a Python scalar or string, or a jaxbeam dataclass."""
+    if value is None or isinstance(value, bool | int | float | str):
+        return True
+    module = type(value).__module__ or ""
+    return dataclasses.is_dataclass(value) and (module == "jaxbeam" or module.startswith("jaxbeam."))
+
+
+def _node_types_ours(treedef) -> bool:
+    """Every node of ``treedef`` is a builtin container or a jaxbeam class (whose code the source digest covers)."""
+    data = treedef.node_data()
+    if data is not None:
+        module = data[0].__module__ or ""
+        if module != "builtins" and not (module == "jaxbeam" or module.startswith("jaxbeam.")):
+            return False
+    return all(_node_types_ours(child) for child in treedef.children())
+
+
+@functools.cache
+def _parameters(fun) -> tuple[str, ...] | None:
+    """The names of ``fun``'s parameters in order; None when any is not positional-or-keyword."""
+    params = inspect.signature(fun).parameters.values()
+    if any(p.kind is not inspect.Parameter.POSITIONAL_OR_KEYWORD for p in params):
+        return None
+    return tuple(p.name for p in params)
+
+
+def _entry_key(fun, static_argnames, args, kwargs):
+    """``(key, names, dynamic)``: the entry's key and the non-static arguments, or None when this call cannot be
+    stored (a class from outside jaxbeam, an argument JAX cannot describe, a JAX without the APIs used)."""
+    names = _parameters(fun)
+    if names is None or not hasattr(jax, "typeof"):
+        return None
+    try:
+        bound = inspect.signature(fun).bind(*args, **kwargs)
+    except TypeError:
+        return None  # the jitted call raises the usual error
+    bound.apply_defaults()
+    static = {n: bound.arguments[n] for n in names if n in static_argnames}
+    dynamic_names = tuple(n for n in names if n not in static_argnames)
+    dynamic = tuple(bound.arguments[n] for n in dynamic_names)
+    if not all(_ours(v) for v in static.values()):
+        return None
+    leaves, treedef = jax.tree.flatten(dynamic)
+    if not _node_types_ours(treedef):
+        return None
+    try:
+        avals = [str(jax.typeof(x)) for x in leaves]
+    except TypeError:
+        return None
+    material = repr(
+        (
+            _environment(),
+            _source_digest(),
+            _tracing_configuration(),
+            f"{fun.__module__}.{fun.__qualname__}",
+            sorted((n, type(v).__qualname__, repr(v)) for n, v in static.items()),
+            str(treedef),
+            avals,
+        )
+    )
+    return hashlib.sha256(material.encode()).hexdigest(), static, dynamic_names, dynamic
+
+
+_calls: dict = {}  # entry key → the jitted call of its exported program in this process, or _UNEXPORTABLE
+_UNEXPORTABLE = object()  # a program jax.export refused (a host callback, say): called as jitted, never stored
+
+
+def _load(path: Path):
+    try:
+        return export.deserialize(bytearray(path.read_bytes()))
+    except Exception:  # noqa: BLE001 - missing, truncated, from another version: traced anew and overwritten
+        return None
+
+
+def _store(path: Path, exported) -> None:
+    """Writes the entry atomically; a cache that cannot be written (read-only, full) is left as it is."""
+    try:
+        blob = exported.serialize()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(blob)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    except Exception:  # noqa: BLE001 - a tree that does not serialise, an OSError: this call still runs
+        return
+
+
+def call_persisted(fun, jitted, static_argnames, compiler_options, args, kwargs):
+    """``jitted(*args, **kwargs)`` through the trace cache (see the module docstring) while it is on.
+
+    ``jitted`` is ``jax.jit(fun, static_argnames=static_argnames, compiler_options=compiler_options)``; it runs
+    the call when the trace cache is off or the call cannot be stored. Otherwise the program is the stored one
+    (loaded once a process) or, on the first call of its key, exported here, stored and called.
+    """
+    directory = _traces
+    keyed = None if directory is None else _entry_key(fun, static_argnames, args, kwargs)
+    if keyed is None:
+        return jitted(*args, **kwargs)
+    key, static, dynamic_names, dynamic = keyed
+    call = _calls.get(key)
+    if call is None:
+        path = directory / f"{key}.exported"
+        exported = _load(path)
+        if exported is None:
+
+            def closed(*values):
+                return fun(**dict(zip(dynamic_names, values, strict=True)), **static)
+
+            try:
+                exported = export.export(jax.jit(closed))(*dynamic)
+            except Exception:  # noqa: BLE001 - not exportable; a user's error is raised again by the jitted call
+                _calls[key] = _UNEXPORTABLE
+                return jitted(*args, **kwargs)
+            _store(path, exported)
+        call = _calls[key] = jax.jit(exported.call, compiler_options=compiler_options)
+    if call is _UNEXPORTABLE:
+        return jitted(*args, **kwargs)
+    return call(*dynamic)

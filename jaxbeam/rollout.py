@@ -312,7 +312,7 @@ def _ik_rollout(formation, motion, beta_f0, dt, n_steps, integrator, order, leng
     return dataclasses.replace(traj, wheel_angles=traj.wheel_angles - traj.wheel_angles[0])
 
 
-_bucketed_rollout = quick_jit(_ik_rollout, static_argnames=("integrator", "order", "length"))
+_bucketed_rollout = quick_jit(_ik_rollout, persist=True, static_argnames=("integrator", "order", "length"))
 
 
 def _leading(tree, n: int):
@@ -519,7 +519,7 @@ def _emulation(formation, traj, n_samples, integrator):
     return Emulation(traj.t, e.state.pose, e.state.beta_f, e.state.wheel_angles, e.residual, e.drift, jnp.max(drift))
 
 
-_bucketed_emulation = quick_jit(_emulation, static_argnames=("integrator",))
+_bucketed_emulation = quick_jit(_emulation, persist=True, static_argnames=("integrator",))
 
 
 def _padded(tree, length: int):

@@ -1,12 +1,15 @@
 """The persistent compilation cache the command line turns on: where it lives, how it is turned off, that it fills."""
 
+import collections
 import os
 import subprocess
 import sys
 import textwrap
 from pathlib import Path
+from types import SimpleNamespace
 
 import jax
+import numpy as np
 import pytest
 
 import jaxbeam as jb
@@ -81,3 +84,124 @@ def test_a_cache_that_cannot_be_made_is_a_warning_on_the_command_line(monkeypatc
     assert main(["config", "--example"]) == 0
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("jaxbeam config: warning: compilation cache off: cannot create")
+
+
+# --- the trace cache -----------------------------------------------------------------------------------------------
+
+TRACED = textwrap.dedent(
+    """
+    import sys, jax, numpy as np
+    jax.config.update("jax_enable_x64", True)
+    import jaxbeam as jb
+    rollout = sys.modules["jaxbeam.rollout"]  # the module (jb.rollout is the function)
+    directory = sys.argv[1]
+    if directory != "off":
+        jb.enable_compilation_cache(directory)
+    traced = []
+    for name in ("_ik_source", "scan_samples"):  # run only while a rollout or an emulation is traced
+        original = getattr(rollout, name)
+        setattr(rollout, name, lambda *a, _f=original, _n=name, **k: (traced.append(_n), _f(*a, **k))[1])
+    track = jb.make_track([jb.Straight(0.4), jb.Corner(0.5, 1.2, 0.2)])
+    f = jb.Formation(beam_length=0.8)
+    traj = jb.simulate(f, track, jb.speed_profile(track, 0.3), 0.1, integrator=sys.argv[2])
+    emu = jb.emulate(f, traj, integrator=sys.argv[2])
+    np.savez(sys.argv[3], *jax.tree.leaves((traj, emu)))
+    print("traced", sorted(set(traced)))
+    """
+)
+
+
+def _traced(tmp_path, directory, integrator, name):
+    out = subprocess.run(
+        [sys.executable, "-c", TRACED, str(directory), integrator, str(tmp_path / name)],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "JAX_PLATFORMS": "cpu"},
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    leaves = np.load(tmp_path / f"{name}.npz")
+    return out.stdout.strip().splitlines()[-1], [leaves[k] for k in sorted(leaves, key=lambda k: int(k[4:]))]
+
+
+def test_a_second_process_calls_the_stored_trace_and_gets_the_same_numbers(tmp_path):
+    """Fresh processes: the first stores the rollout's and the emulation's traces, the second traces neither and
+    returns the same bits as a process without any cache; another integrator is another entry, and an entry that
+    does not load (truncated) is traced anew and replaced."""
+    directory = tmp_path / "caches"
+    traces = directory / cache.TRACES
+    first, stored = _traced(tmp_path, directory, "rk4", "first")
+    assert first == "traced ['_ik_source', 'scan_samples']"
+    entries = sorted(traces.iterdir())
+    assert len(entries) == 2 and all(p.suffix == ".exported" for p in entries)
+    second, loaded = _traced(tmp_path, directory, "rk4", "second")
+    assert second == "traced []"
+    plain, reference = _traced(tmp_path, "off", "rk4", "plain")
+    assert plain == "traced ['_ik_source', 'scan_samples']"
+    for a, b, c in zip(stored, loaded, reference, strict=True):
+        assert a.dtype == b.dtype == c.dtype and np.array_equal(a, c, equal_nan=True)
+        assert np.array_equal(b, c, equal_nan=True)
+    heun, _ = _traced(tmp_path, directory, "heun", "heun")
+    assert heun == "traced ['_ik_source', 'scan_samples']"  # the integrator is part of the key
+    assert len(list(traces.iterdir())) == 4
+    big = max(entries, key=lambda p: p.stat().st_size)  # the rollout's: the larger program
+    big.write_bytes(big.read_bytes()[:100])
+    again, repaired = _traced(tmp_path, directory, "rk4", "again")
+    assert again == "traced ['_ik_source', 'scan_samples']"  # the rollout's entry: traced anew
+    assert big.stat().st_size > 100
+    for a, c in zip(repaired, reference, strict=True):
+        assert np.array_equal(a, c, equal_nan=True)
+
+
+Pair = collections.namedtuple("Pair", "a b")
+
+
+def _program(formation, x, integrator, order=2):
+    return x * formation.beam_length * order
+
+
+def test_an_entry_is_keyed_by_everything_a_trace_depends_on(monkeypatch):
+    """The key changes with the static arguments, the shapes, the dtypes, the tree structure and jaxbeam's source;
+    a call holding a class from outside jaxbeam is not stored (its code is not in the digest)."""
+    f, x = jb.Formation(), np.zeros(3)
+
+    def key(*args, **kwargs):
+        found = cache._entry_key(_program, ("integrator", "order"), args, kwargs)
+        return None if found is None else found[0]
+
+    base = key(f, x, jb.RK4())
+    assert base == key(f, np.ones(3), jb.RK4(), order=2)  # the values are not part of the key
+    others = [
+        key(f, x, jb.Heun()),
+        key(f, x, jb.RK4(), 1),
+        key(f, np.zeros(4), jb.RK4()),
+        key(f, np.zeros(3, np.float32), jb.RK4()),
+        key(f, (x,), jb.RK4()),
+        key(jb.Formation(attach=(0.5, 0.0, -0.5)), x, jb.RK4()),
+    ]
+    assert None not in others and len({base, *others}) == 1 + len(others)
+
+    class Mine:  # a user's integrator: not a jaxbeam dataclass
+        order = 4
+
+        def step(self, *args):
+            raise NotImplementedError
+
+    assert key(f, x, Mine()) is None
+    assert key(f, {"mine": Mine}, jb.RK4()) is None  # a leaf JAX cannot describe: the jitted call says why
+    assert key(f, SimpleNamespace(a=1), jb.RK4()) is None
+    assert key(f, Pair(x, x), jb.RK4()) is None  # a node type from outside jaxbeam
+    assert key(f, (x, x), jb.RK4()) is not None
+    monkeypatch.setattr(cache, "_source_digest", lambda: "an edited jaxbeam")
+    assert key(f, x, jb.RK4()) not in (None, base)
+
+
+def test_without_the_caches_a_persisted_program_is_the_jitted_one(monkeypatch):
+    monkeypatch.setattr(cache, "_traces", None)
+    calls = []
+
+    def jitted(*args, **kwargs):
+        calls.append((args, kwargs))
+        return "jitted"
+
+    assert cache.call_persisted(_program, jitted, ("integrator",), {}, (1, 2), {"integrator": 3}) == "jitted"
+    assert calls == [((1, 2), {"integrator": 3})]
