@@ -695,7 +695,11 @@ def _check_space(corridor, footprint):
 
 
 def _emulator_scene(formation, emulation, *, track=None, corridor=None, footprint=None, width_px=960, dpi=100):
-    """The animation's figure (``width_px`` wide at ``dpi``) and ``draw(k)``, posing it at sample k."""
+    """The animation's figure (``width_px`` wide at ``dpi``), ``draw(k)``, which poses it at sample k and returns
+    the artists it moved, and ``reach(k0, k1, renderer)``: a box ``(x0, y0, x1, y1)`` in display pixels that
+    holds every pixel in which the figure posed at k0 and at k1 can differ (the formation and time stamp at both,
+    the trace of M between them, padded by the widest stroke or marker). The trace is drawn unsnapped, so its
+    pixels up to k0 do not move when it grows (drawn without path simplification, see :func:`animate`)."""
     footprint = _check_space(corridor, footprint)
     pose, beta = _poses(formation, emulation, "animate")
     t = _field(emulation, "t", "animate")
@@ -711,7 +715,7 @@ def _emulator_scene(formation, emulation, *, track=None, corridor=None, footprin
         ax.plot(xy[:, 0], xy[:, 1], color="0.85", lw=6, solid_capstyle="butt", zorder=1)
     if corridor is not None:
         _walls(ax, corridor)
-    (trace,) = ax.plot([], [], color="tab:red", lw=1.2, zorder=2, label="trace of $M$")
+    (trace,) = ax.plot([], [], color="tab:red", lw=1.2, zorder=2, label="trace of $M$", snap=False)
     scene = _Snapshot(ax, beta.shape[1], alpha=0.55)
     stamp = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", family="monospace", gid="timestamp")
     ax.set_xlim(lo[0], hi[0])
@@ -721,13 +725,48 @@ def _emulator_scene(formation, emulation, *, track=None, corridor=None, footprin
     ax.legend(loc="upper right", fontsize="small")
     _decorate(ax, "$x$ [m]", "$y$ [m]", "Emulator: the wheel rates driven through the forward kinematics")
 
+    def label(k):
+        return f"t = {float(t[k]):.1f} s"
+
+    def outlines(k):
+        return _shapes(formation, pose[k], hitch[k], axle[k], heading[k], footprint)
+
     def draw(k):
         trace.set_data(pose[: k + 1, 0], pose[: k + 1, 1])
-        stamp.set_text(f"t = {float(t[k]):.1f} s")
-        shapes = _shapes(formation, pose[k], hitch[k], axle[k], heading[k], footprint)
-        return [trace, stamp, *scene.pose(*shapes, hitch[k])]
+        stamp.set_text(label(k))
+        return [trace, stamp, *scene.pose(*outlines(k), hitch[k])]
 
-    return fig, draw
+    stamp_boxes = {}
+
+    def stamp_box(k, renderer):
+        if k not in stamp_boxes:
+            shown = stamp.get_text()
+            stamp.set_text(label(k))
+            stamp_boxes[k] = stamp.get_window_extent(renderer).extents
+            stamp.set_text(shown)
+        return stamp_boxes[k]
+
+    def reach(k0, k1, renderer):
+        points = [pose[k0 : k1 + 1, :2], hitch[k0], hitch[k1]]
+        for k in (k0, k1):
+            points += [shape.reshape(-1, 2) for shape in outlines(k)]
+        xy = ax.transData.transform(np.concatenate(points))
+        strokes = [trace.get_linewidth(), scene.hitches.get_markersize() / 2 + scene.hitches.get_markeredgewidth()]
+        strokes += [patch.get_linewidth() for patch in [scene.beam, *scene.bodies, *scene.wheels]]
+        margin = 2 + np.ceil(max(strokes) * fig.dpi / 72)  # points → pixels, and the antialiased edge
+        boxes = np.array([[*xy.min(0), *xy.max(0)], stamp_box(k0, renderer), stamp_box(k1, renderer)])
+        return (*(boxes[:, :2].min(0) - margin), *(boxes[:, 2:].max(0) + margin))
+
+    return fig, draw, reach
+
+
+def _pixel_box(box, width: int, height: int):
+    """A display box ``(x0, y0, x1, y1)`` (origin bottom left) as the image rows and columns it touches,
+    ``(left, top, right, bottom)`` (origin top left, right and bottom exclusive), clipped; None when empty."""
+    x0, y0, x1, y1 = box
+    left, right = max(int(np.floor(x0)), 0), min(int(np.ceil(x1)), width)
+    top, bottom = max(height - int(np.ceil(y1)), 0), min(height - int(np.floor(y0)), height)
+    return (left, top, right, bottom) if left < right and top < bottom else None
 
 
 def animate(
@@ -762,7 +801,7 @@ def animate(
     """
     frames, fps = _check_count("frames", frames, 1), _check_count("fps", fps, 1)
     width_px = _check_count("width_px", width_px, 100)
-    fig, draw = _emulator_scene(
+    fig, draw, reach = _emulator_scene(
         formation, emulation, track=track, corridor=corridor, footprint=footprint, width_px=width_px
     )
     n_samples = _field(emulation, "pose", "animate").shape[0]
@@ -773,18 +812,32 @@ def animate(
         artist.set_animated(True)
     canvas.draw()  # lays the figure out and renders the still background
     background = canvas.copy_from_bbox(fig.bbox)
+    renderer = canvas.get_renderer()
+    width, height = int(renderer.width), int(renderer.height)
 
-    def render(k):
+    def render(k, box=(0, 0, width, height)):
+        """Frame k as RGB: the pixels of ``box`` (left, top, right, bottom)."""
         canvas.restore_region(background)
         for artist in sorted(draw(k), key=lambda a: a.get_zorder()):  # stable: equal z-orders keep their order
             fig.draw_artist(artist)
-        rgba = np.asarray(canvas.buffer_rgba())  # a view: converted to RGB in C (fromarray of a strided RGB slice
-        # copies it in Python's buffer protocol first, ~10 ms a 960 px frame; this is ~2 ms, the same pixels)
-        return Image.frombuffer("RGBA", (rgba.shape[1], rgba.shape[0]), rgba, "raw", "RGBA", 0, 1).convert("RGB")
+        left, top, right, bottom = box
+        rgba = np.ascontiguousarray(np.asarray(canvas.buffer_rgba())[top:bottom, left:right])
+        # converted to RGB in C (fromarray of a strided RGB slice copies it in Python's buffer protocol first)
+        return Image.frombuffer("RGBA", (right - left, bottom - top), rgba, "raw", "RGBA", 0, 1).convert("RGB")
 
-    # one palette for every frame, from the last (its trace of M is complete): no per-frame colour search
-    palette = render(idx[-1]).quantize(colors=255)
-    images = [render(k).quantize(palette=palette, dither=Image.Dither.NONE) for k in idx]
+    # Each frame is the one before with the pixels that can have changed (reach) converted and mapped to the
+    # palette: one palette for every frame, from the last (its trace of M is complete), so a pixel maps to the
+    # same index whichever frame it is converted in, and the frames equal whole-frame conversions (2-core CPU,
+    # 120 frames at 960 px: the conversions took 0.4 s of the animation's 1.1 s). The trace is drawn without path
+    # simplification, which can move the pixels of a straight run behind its end as the trace grows.
+    with matplotlib.rc_context({"path.simplify": False}):
+        palette = render(idx[-1]).quantize(colors=255)
+        images = [render(idx[0]).quantize(palette=palette, dither=Image.Dither.NONE)]
+        for k0, k1 in zip(idx[:-1], idx[1:], strict=True):
+            frame, box = images[-1].copy(), _pixel_box(reach(k0, k1, renderer), width, height)
+            if box is not None:
+                frame.paste(render(k1, box).quantize(palette=palette, dither=Image.Dither.NONE), box[:2])
+            images.append(frame)
     for artist in moving:
         artist.set_animated(False)
     out_path = Path(out_path)

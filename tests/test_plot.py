@@ -153,7 +153,7 @@ def test_animation_and_plan_draw_the_walls_and_the_footprint_s_bodies(run):
     body_offset) at that sample: the same corners as jb.footprint_polygons."""
     cor, fp = jb.corridor(run.track, 0.9), jb.Footprint(body_length=0.4, body_width=0.2, body_offset=0.05)
     polys = np.asarray(jb.footprint_polygons(run.f, run.emu.pose, run.emu.beta_f, fp))
-    fig, draw = plot._emulator_scene(run.f, run.emu, corridor=cor, footprint=fp)
+    fig, draw, _ = plot._emulator_scene(run.f, run.emu, corridor=cor, footprint=fp)
     ax = fig.axes[0]
     walls = _by_gid(ax.lines, "wall")
     assert len(walls) == 2
@@ -279,7 +279,7 @@ def test_text_is_mathtext_and_fig_numbers_only_for_the_paper(run, tmp_path, monk
         x, y, np.arange(6.0).reshape(2, 3), xlabel="hitch offset $l_3$ [m]", ylabel="half track $l_1$ [m]",
         label="peak wheel rate [rad/s]", limit=2.5, limit_label=r"$\mathtt{max\_rate}$ 2.5 rad/s",
     )[0]  # fmt: skip
-    figures["emulator"], _ = plot._emulator_scene(run.f, run.emu, track=run.track)
+    figures["emulator"], _, _ = plot._emulator_scene(run.f, run.emu, track=run.track)
     titles = {}
     for name, fig in figures.items():
         texts = _texts(fig)  # drawing parses every mathtext string: a malformed one raises here
@@ -380,7 +380,7 @@ def test_style_applies_while_drawing_and_is_checked(run):
 
 def test_animation_is_a_wide_gif_with_a_time_stamp(run, tmp_path):
     t = np.asarray(run.emu.t)
-    fig, draw = plot._emulator_scene(run.f, run.emu, track=run.track)
+    fig, draw, _ = plot._emulator_scene(run.f, run.emu, track=run.track)
     ax = fig.axes[0]
     (stamp,) = [x for x in ax.texts if x.get_gid() == "timestamp"]
     for k in (0, 17):
@@ -400,7 +400,7 @@ def test_animation_is_a_wide_gif_with_a_time_stamp(run, tmp_path):
         last = np.asarray(gif.convert("RGB")).astype(int)
         assert np.abs(last - first).sum() > 0  # it moves
     # the blitted last frame is the figure drawn whole at that sample (z-order kept: the beam over the bodies)
-    fig, draw = plot._emulator_scene(run.f, run.emu, track=run.track)
+    fig, draw, _ = plot._emulator_scene(run.f, run.emu, track=run.track)
     draw(t.size - 1)
     canvas = FigureCanvasAgg(fig)
     canvas.draw()
@@ -410,6 +410,49 @@ def test_animation_is_a_wide_gif_with_a_time_stamp(run, tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["emulator.gif"]
     with pytest.raises(ValueError, match="frames=0"):
         plot.animate(run.f, run.emu, tmp_path / "x.gif", frames=0)
+
+
+def _whole_frames(formation, emulation, idx, **scene):
+    """The animation's frames each converted whole (no changed-pixel boxes), mapped to the last frame's palette."""
+    fig, draw, _ = plot._emulator_scene(formation, emulation, **scene)
+    canvas = FigureCanvasAgg(fig)
+    for artist in draw(idx[-1]):
+        artist.set_animated(True)
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)
+
+    def render(k):
+        canvas.restore_region(background)
+        for artist in sorted(draw(k), key=lambda a: a.get_zorder()):
+            fig.draw_artist(artist)
+        return Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3])
+
+    with matplotlib.rc_context({"path.simplify": False}):
+        palette = render(idx[-1]).quantize(colors=255)
+        return [np.asarray(render(k).quantize(palette=palette, dither=Image.Dither.NONE).convert("RGB")) for k in idx]
+
+
+def test_animation_frames_equal_frames_converted_whole(tmp_path):
+    """Each GIF frame is the one before with only the pixels that can have changed converted: it must equal the
+    frame converted whole, pixel for pixel, over a trace long enough for path simplification (≥ 128 points), with
+    straight runs (snapping, simplification), a formation that turns, and a trace that leaves the box of the
+    formation at the frames on both sides."""
+    n, frames = 400, 4  # frames at samples 0, 133, 266, 399; a U-turn at 180–220 whose apex leaves their box
+    s = np.linspace(0.0, 1.0, n)
+    heading = np.where(s < 0.45, 0.0, np.where(s < 0.55, (s - 0.45) * np.pi / 0.1, np.pi))
+    x = np.cumsum(np.cos(heading)) * 0.03
+    y = np.cumsum(np.sin(heading)) * 0.03 + 0.0123  # the first straight between pixel centres
+    beta = 0.4 * np.sin(6 * s)
+    emulation = SimpleNamespace(t=10 * s, pose=np.stack([x, y, heading], -1), beta_f=np.stack([beta, -beta], -1))
+    f = jb.Formation()
+    written = plot.animate(f, emulation, tmp_path / "a.gif", frames=frames, fps=4, mp4=False, width_px=480)
+    idx = np.unique(np.round(np.linspace(0, n - 1, frames)).astype(int))
+    whole = _whole_frames(f, emulation, idx, width_px=480)
+    with Image.open(written[0]) as gif:
+        assert gif.n_frames == len(idx) == frames
+        for j, expected in enumerate(whole):
+            gif.seek(j)
+            np.testing.assert_array_equal(np.asarray(gif.convert("RGB")), expected, err_msg=f"frame {j}")
 
 
 def _closed_loop_like(error, beta_error):
