@@ -98,9 +98,7 @@ def quick_jit(fun=None, *, options=QUICK_COMPILE, persist: bool = False, **jit_k
         return functools.partial(quick_jit, options=options, persist=persist, **jit_kwargs)
     quick = jax.jit(fun, compiler_options=options, **jit_kwargs)
     plain = jax.jit(fun, **jit_kwargs)
-    static = tuple(jit_kwargs.get("static_argnames", ()))
-    if persist and set(jit_kwargs) - {"static_argnames"}:
-        raise TypeError(f"quick_jit(persist=True) takes static_argnames only, not {sorted(jit_kwargs)}")
+    static = _persistable(persist, jit_kwargs)
 
     @functools.wraps(fun)
     def call(*args, **kwargs):
@@ -115,6 +113,15 @@ def quick_jit(fun=None, *, options=QUICK_COMPILE, persist: bool = False, **jit_k
     return call
 
 
+def _persistable(persist: bool, jit_kwargs) -> tuple[str, ...]:
+    """The static argument names of a program going through the trace cache (``static_argnames`` is the only
+    ``jax.jit`` option it handles)."""
+    if persist and set(jit_kwargs) - {"static_argnames"}:
+        raise TypeError(f"persist=True takes static_argnames only, not {sorted(jit_kwargs)}")
+    names = jit_kwargs.get("static_argnames", ())
+    return (names,) if isinstance(names, str) else tuple(names)
+
+
 def loop_jit(fun=None, **jit_kwargs):
     """:func:`quick_jit` with :data:`LOOP_COMPILE`: for programs that run long enough for LLVM's optimisation to
     pay (the manoeuvre's augmented Lagrangian through the rollout, its IPOPT callbacks)."""
@@ -124,7 +131,7 @@ def loop_jit(fun=None, **jit_kwargs):
 QUICK_BATCH = 8  # a batch of up to this many rows compiles with QUICK_COMPILE (see batch_jit)
 
 
-def batch_jit(fun=None, **jit_kwargs):
+def batch_jit(fun=None, *, persist: bool = False, **jit_kwargs):
     """``jax.jit`` whose top-level program is compiled with :data:`QUICK_COMPILE` for a batch of at most
     :data:`QUICK_BATCH` rows (the leading axis of the first argument's first leaf) and with XLA's defaults for a
     larger one; plain ``jax.jit`` (inlined) inside a trace. Usable as ``@batch_jit`` or
@@ -137,9 +144,10 @@ def batch_jit(fun=None, **jit_kwargs):
     options, 46 ms and 18 ms with XLA's defaults).
     """
     if fun is None:
-        return functools.partial(batch_jit, **jit_kwargs)
+        return functools.partial(batch_jit, persist=persist, **jit_kwargs)
     quick = jax.jit(fun, compiler_options=QUICK_COMPILE, **jit_kwargs)
     default = jax.jit(fun, **jit_kwargs)
+    static = _persistable(persist, jit_kwargs)
 
     @functools.wraps(fun)
     def call(*args, **kwargs):
@@ -147,7 +155,10 @@ def batch_jit(fun=None, **jit_kwargs):
             return default(*args, **kwargs)
         leaves = jax.tree.leaves(args[0])
         rows = np.shape(leaves[0])[0] if leaves and np.ndim(leaves[0]) else 1
-        return (quick if rows <= QUICK_BATCH else default)(*args, **kwargs)
+        jitted, options = (quick, QUICK_COMPILE) if rows <= QUICK_BATCH else (default, {})
+        if persist:
+            return cache.call_persisted(fun, jitted, static, options, args, kwargs)
+        return jitted(*args, **kwargs)
 
     call.lower = quick.lower
     call.quick, call.default = quick, default  # the two top-level programs (tests count their compiles)

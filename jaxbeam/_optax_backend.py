@@ -175,7 +175,7 @@ def _solve_batch(tables, splines, scalars, limits, *, active, patience, pps, ann
 
 
 # one formation's loop compiles with QUICK_COMPILE, a batch's with XLA's defaults (jaxbeam._compile.batch_jit)
-_solver = batch_jit(_solve_batch, static_argnames=_STATIC)
+_solver = batch_jit(_solve_batch, persist=True, static_argnames=_STATIC)
 
 
 def _check_options(opts):
@@ -233,7 +233,7 @@ def resolve_options(options, limits, points_per_span, adaptive: bool = True) -> 
     return opts
 
 
-@batch_jit(static_argnames=("spans", "adaptive"))
+@batch_jit(persist=True, static_argnames=("spans", "adaptive"))
 def _placed(tables, limits, given, *, spans, adaptive):
     """Per formation the breaks (placed, or the ``given`` ones) and their span polynomials, (B, spans + 1) and
     (B, spans, 4, 4): computed on the whole batch before it is spread over devices, so that a formation's spline

@@ -193,7 +193,7 @@ def breaks_for(table, limits, spans: int, adaptive: bool, given=None, plan=None)
     return uniform if given is None or adaptive else jnp.asarray(given, table.s.dtype)
 
 
-@quick_jit(static_argnames=("spans", "adaptive"))
+@quick_jit(persist=True, static_argnames=("spans", "adaptive"))
 def _placed_start(table, limits, length, spans, adaptive, given):
     plans = start_plans(table, limits)  # once: the adaptive breaks' plan is the first (scale 1)
     breaks = breaks_for(table, limits, spans, adaptive, given, plan=plans[0])

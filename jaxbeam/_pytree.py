@@ -5,7 +5,7 @@
 validation in ``__post_init__`` runs only when a user builds an object, never when JAX rebuilds one from
 tracers, shapes or sentinels (``jax.tree.map(jnp.shape, formation)`` works). Each class is also registered for
 :mod:`jax.export`'s serialisation (its static fields as JSON), so a program taking or returning it can be stored
-by the trace cache (:mod:`jaxbeam.cache`).
+by the trace cache (:mod:`jaxbeam.cache`); ``serializable_namedtuple`` does the same for jaxbeam's NamedTuples.
 """
 
 from __future__ import annotations
@@ -70,3 +70,16 @@ def _register_serialization(cls) -> None:
         )
     except ValueError:
         return
+
+
+def serializable_namedtuple(cls):
+    """Registers the NamedTuple ``cls`` (a pytree already) for :mod:`jax.export`'s serialisation under its
+    qualified name, so a program taking or returning it can be stored by the trace cache; as for
+    :func:`_register_serialization`, a JAX without it or a name taken leaves it unregistered."""
+    register = getattr(export, "register_namedtuple_serialization", None)
+    if register is not None:
+        try:
+            register(cls, serialized_name=f"{cls.__module__}.{cls.__qualname__}")
+        except ValueError:
+            pass
+    return cls

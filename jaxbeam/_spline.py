@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam._compile import device_array
+from jaxbeam._pytree import serializable_namedtuple
 from jaxbeam.profile import Profile
 
 DEGREE = 3
@@ -220,6 +221,7 @@ def free_integrals(breaks):
     return ((t[..., DEGREE + 1 :] - t[..., : -DEGREE - 1]) / (DEGREE + 1))[..., DEGREE:-DEGREE]
 
 
+@serializable_namedtuple
 class LocalBasis(NamedTuple):
     """The spline evaluated span by span: on span j only coefficients j … j+3 (of the full vector with the 3 + 3
     zero boundary coefficients) act, so a point costs 4 multiply-adds instead of a dense row. A pytree of arrays

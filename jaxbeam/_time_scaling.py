@@ -23,6 +23,7 @@ import numpy as np
 
 from jaxbeam import _piecewise, _spline
 from jaxbeam._compile import array_namespace, batch_jit, device_array, host_rows, on_host, quick_jit
+from jaxbeam._pytree import serializable_namedtuple
 from jaxbeam.limits import TracedLimits
 from jaxbeam.path import interpolate, linear_cells
 
@@ -113,6 +114,7 @@ def _rows(c, duration, table, basis, limits):
     return xp.stack([x - 1.0, -x - 1.0], -1).reshape(-1)
 
 
+@serializable_namedtuple
 class CheckPoints(NamedTuple):
     """A :class:`~jaxbeam._spline.SplineBasis`' matrices at its check points as arrays, padded to a multiple of
     PAD rows by repeating the last point (a repeated row changes no maximum, and gets a zero multiplier): a
@@ -207,6 +209,7 @@ def recheck_basis(breaks) -> _spline.SplineBasis:
     return _spline.basis(breaks, recheck_per_span(breaks.size - 1))
 
 
+@serializable_namedtuple
 class Gains(NamedTuple):
     """The path table's g, g′ (and g″ under a jerk limit) as one vector per wheel, in the cells of
     :func:`jaxbeam.path.linear_cells` on the uniform station step ``ds``: ``cells[kind][wheel]`` (stations − 1, 2).

@@ -1,5 +1,5 @@
-"""Persistent caches for jaxbeam's programs: a second process skips XLA's compile and, for the rollout and the
-emulator, the trace as well.
+"""Persistent caches for jaxbeam's programs: a second process skips XLA's compile and, for the programs a first
+call is mostly made of, the trace as well.
 
 The command line turns it on (:func:`enable_compilation_cache`); in a notebook call it once, before the first
 rollout. The directory is, in order: the ``directory`` argument; the environment variable ``JAXBEAM_CACHE_DIR``
@@ -12,9 +12,15 @@ cache is configured by tests/conftest.py), so the command line leaves JAX's conf
 JAX's cache is keyed by the lowered program, so a second process still traces and lowers every program before
 it finds the compiled one: the paper's rollout traces in 0.47 s and lowers in 0.15 s, and then loads in 0.24 s
 (2-core CPU). :func:`enable_compilation_cache` therefore also turns on jaxbeam's *trace cache*, in the
-subdirectory ``jaxbeam-traces``: a top-level call of a program built with ``quick_jit(..., persist=True)`` (the
-rollout and the emulator, :mod:`jaxbeam.rollout`) stores its traced and lowered program (a :mod:`jax.export`
-artefact: StableHLO, no Python code) on its first call and later processes call that instead of tracing. An
+subdirectory ``jaxbeam-traces``: a top-level call of a program built with ``quick_jit(..., persist=True)`` or
+``batch_jit(..., persist=True)`` (the rollout and the emulator, :func:`jaxbeam.assess`'s metrics, the path table,
+the phase-plane start and the optax backend's breaks and solver) stores its traced and lowered program (a
+:mod:`jax.export` artefact: StableHLO, no Python code) on its first call and later processes call that instead of
+tracing. Measured in second processes (2-core CPU, side by side with the compilation cache alone): a notebook's
+first ``jb.simulate`` of the paper scenario 1.02–1.11 s → 0.58–0.60 s and ``jb.emulate`` 0.33–0.35 s →
+0.19–0.20 s; ``jaxbeam optimize`` 5.3 s → 3.1–3.3 s with optax and 4.1–4.6 s → 3.3 s with CasADi. Calling a
+stored program still lowers a small wrapper, and JAX then loads its LAPACK kernels (SciPy, ~0.15 s once a
+process). An
 entry is keyed by the program's name, its static arguments, the structure, shapes and dtypes of the others,
 JAX's tracing configuration, the JAX, jaxlib and device versions and a digest of jaxbeam's own source, so an
 edited jaxbeam, another JAX or another shape never meets a stale entry. A call whose arguments hold a class from
@@ -136,6 +142,11 @@ def _environment() -> str:
     return repr((_FORMAT, versions, device.platform, device.client.platform_version, device.device_kind))
 
 
+def _one_device() -> bool:
+    """Programs are stored for a single device only: a sharded program's export depends on its mesh."""
+    return jax.device_count() == 1
+
+
 def _ours(value) -> bool:
     """A value whose repr says all a trace depends on: a Python scalar or string, or a jaxbeam dataclass."""
     if value is None or isinstance(value, bool | int | float | str):
@@ -156,9 +167,10 @@ def _node_types_ours(treedef) -> bool:
 
 @functools.cache
 def _parameters(fun) -> tuple[str, ...] | None:
-    """The names of ``fun``'s parameters in order; None when any is not positional-or-keyword."""
+    """The names of ``fun``'s parameters in order; None when it takes ``*args`` or ``**kwargs``."""
     params = inspect.signature(fun).parameters.values()
-    if any(p.kind is not inspect.Parameter.POSITIONAL_OR_KEYWORD for p in params):
+    named = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    if any(p.kind not in named for p in params):
         return None
     return tuple(p.name for p in params)
 
@@ -200,7 +212,7 @@ def _entry_key(fun, static_argnames, args, kwargs):
     return hashlib.sha256(material.encode()).hexdigest(), static, dynamic_names, dynamic
 
 
-_calls: dict = {}  # entry key → the jitted call of its exported program in this process, or _UNEXPORTABLE
+_calls: dict = {}  # (entry key, compiler options) → its exported program's jitted call here, or _UNEXPORTABLE
 _UNEXPORTABLE = object()  # a program jax.export refused (a host callback, say): called as jitted, never stored
 
 
@@ -232,15 +244,17 @@ def call_persisted(fun, jitted, static_argnames, compiler_options, args, kwargs)
     """``jitted(*args, **kwargs)`` through the trace cache (see the module docstring) while it is on.
 
     ``jitted`` is ``jax.jit(fun, static_argnames=static_argnames, compiler_options=compiler_options)``; it runs
-    the call when the trace cache is off or the call cannot be stored. Otherwise the program is the stored one
-    (loaded once a process) or, on the first call of its key, exported here, stored and called.
+    the call when the trace cache is off, when there are several devices (a sharded program's export depends on
+    its mesh) or when the call cannot be stored. Otherwise the program is the stored one (loaded once a process)
+    or, on the first call of its key, exported here, stored and called.
     """
     directory = _traces
-    keyed = None if directory is None else _entry_key(fun, static_argnames, args, kwargs)
+    keyed = None if directory is None or not _one_device() else _entry_key(fun, static_argnames, args, kwargs)
     if keyed is None:
         return jitted(*args, **kwargs)
     key, static, dynamic_names, dynamic = keyed
-    call = _calls.get(key)
+    slot = (key, repr(sorted(compiler_options.items())))
+    call = _calls.get(slot)
     if call is None:
         path = directory / f"{key}.exported"
         exported = _load(path)
@@ -252,10 +266,11 @@ def call_persisted(fun, jitted, static_argnames, compiler_options, args, kwargs)
             try:
                 exported = export.export(jax.jit(closed))(*dynamic)
             except Exception:  # noqa: BLE001 - not exportable; a user's error is raised again by the jitted call
-                _calls[key] = _UNEXPORTABLE
-                return jitted(*args, **kwargs)
-            _store(path, exported)
-        call = _calls[key] = jax.jit(exported.call, compiler_options=compiler_options)
+                exported = None
+            else:
+                _store(path, exported)
+        call = _UNEXPORTABLE if exported is None else jax.jit(exported.call, compiler_options=compiler_options)
+        _calls[slot] = call
     if call is _UNEXPORTABLE:
         return jitted(*args, **kwargs)
     return call(*dynamic)

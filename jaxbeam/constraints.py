@@ -22,6 +22,7 @@ import jax.numpy as jnp
 
 from jaxbeam import _checks
 from jaxbeam._compile import quick_jit
+from jaxbeam._pytree import serializable_namedtuple
 from jaxbeam.dh import apply, contact_points, contact_vector, robot_chain
 from jaxbeam.formation import Formation
 
@@ -39,6 +40,7 @@ def _planar_contacts(formation, pose, beta_f, wheel_angles, material_angles):
     return contact_points(formation, pose, beta_f, wheel_angles, material_angles)[..., :2]
 
 
+@serializable_namedtuple
 class ContactColumns(NamedTuple):
     """World (x, y) velocity of every wheel's material contact point per unit generalised rate.
 
@@ -134,6 +136,7 @@ def slip_velocities(formation: Formation, pose, beta_f, twist, beta_f_dot, wheel
     return jax.jvp(chain, (pose, beta_f, wheel_angles), (twist, beta_f_dot, wheel_rates))[1]
 
 
+@serializable_namedtuple
 class VelocityBasis(NamedTuple):
     """Contact-point velocities per unit generalised rate, the columns of A(q) grouped by kind.
 

@@ -22,6 +22,7 @@ import numpy as np
 
 from jaxbeam._checks import describe, positive
 from jaxbeam._compile import device_array
+from jaxbeam._pytree import serializable_namedtuple
 
 __all__ = ["LimitExcess", "LimitReport", "LimitWarning", "TracedLimits", "WheelLimits", "limit_report"]
 
@@ -87,6 +88,7 @@ class WheelLimits:
         return [(f.name, getattr(self, f.name)) for f in dataclasses.fields(self) if getattr(self, f.name) is not None]
 
 
+@serializable_namedtuple
 class TracedLimits(NamedTuple):
     """The limits as arrays, a pytree: ``jit`` compiles once per set of limits present, not once per value.
 

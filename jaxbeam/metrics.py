@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam._compile import device_array, quick_jit
-from jaxbeam._pytree import pytree_dataclass
+from jaxbeam._pytree import pytree_dataclass, serializable_namedtuple
 from jaxbeam.formation import Formation
 from jaxbeam.geometry import Corridor, Footprint, check_space, sample_clearance
 from jaxbeam.limits import TOLERANCE, LimitReport, TracedLimits, WheelLimits, cruise_needs, limit_report
@@ -212,6 +212,7 @@ class Assessment:
         return out
 
 
+@serializable_namedtuple
 class _Emulated(NamedTuple):
     residual: jax.Array
     drift: jax.Array
@@ -222,7 +223,7 @@ def _time(x) -> float | None:
     return None if math.isinf(x) else x
 
 
-@quick_jit
+@quick_jit(persist=True)
 def _reduced(formation, traj, emulation, limits, beta_bound, speed_tol, corridor, footprint) -> Metrics:
     """:func:`assess`'s metrics as one program (eagerly, each of their ~30 operations compiled one of its own)."""
     per_sample = jax.vmap(

@@ -125,7 +125,7 @@ def path_table(formation, track, *, points: int = 2001, beta_f0=None, jerk: bool
     return build(formation, track, beta_f0, device_array(length, beta_f0.dtype), int(points) - 1, 2 if jerk else 1)
 
 
-@quick_jit(static_argnames=("n_steps", "order"))
+@quick_jit(persist=True, static_argnames=("n_steps", "order"))
 def _table(formation, track, beta_f0, length, n_steps, order):
     """One compiled table builder per (shapes, n_steps, order), shared by every call (the optimiser's repeats,
     design loops); batches go through :func:`_tables`, the same function vmapped. ``order`` 1 skips the jerks."""

@@ -35,7 +35,7 @@ import numpy as np
 
 from jaxbeam._checks import positive
 from jaxbeam._compile import array_namespace, bucket, device_array, quick_jit
-from jaxbeam._pytree import pytree_dataclass
+from jaxbeam._pytree import pytree_dataclass, serializable_namedtuple
 
 __all__ = [
     "Corner",
@@ -364,6 +364,7 @@ def track_from_waypoints(points, radius, *, transition=None) -> Track:
     return make_track(segments, start=(p[0, 0], p[0, 1], heading[0]))
 
 
+@serializable_namedtuple
 class TrackFit(NamedTuple):
     """How well :func:`track_from_samples` fits: ``distance`` (K,) of each sample from the fitted track, its
     ``max_error`` and ``rms_error`` (m), and the fit's ``pieces`` (curvature knots − 1)."""

@@ -152,6 +152,49 @@ def test_a_second_process_calls_the_stored_trace_and_gets_the_same_numbers(tmp_p
         assert np.array_equal(a, c, equal_nan=True)
 
 
+OPTIMISED = textwrap.dedent(
+    """
+    import sys, jax, numpy as np
+    jax.config.update("jax_enable_x64", True)
+    import jaxbeam as jb
+    from jaxbeam import _optax_backend, metrics, path
+    jb.enable_compilation_cache(sys.argv[1])
+    traced = []
+    for module, name in [(_optax_backend, "_solve_one"), (_optax_backend, "breaks_for"), (path, "rollout_steps"),
+                         (metrics, "sample_metrics")]:  # each runs only while its program is traced
+        original = getattr(module, name)
+        setattr(module, name, lambda *a, _f=original, _n=name, **k: (traced.append(_n), _f(*a, **k))[1])
+    track = jb.make_track([jb.Straight(0.4), jb.Corner(0.5, 1.2, 0.2)])
+    f, limits = jb.Formation(beam_length=0.8), jb.WheelLimits(8.0, 16.0)
+    result = jb.optimize.time_optimal(f, track, limits, backend="optax", spans=12)
+    traj = jb.simulate(f, track, result.profile, 0.1)
+    report = jb.assess(f, traj, limits=limits)
+    np.savez(sys.argv[2], *jax.tree.leaves((result.profile, report.metrics)))
+    print("traced", sorted(set(traced)))
+    """
+)
+
+
+def test_the_optimiser_and_assess_programs_are_stored_and_called_in_a_second_process(tmp_path):
+    """The path table, the optax backend's breaks and solver and assess's metrics: stored by the first process,
+    called by the second without a trace (none of their bodies runs), none replaced, the same numbers."""
+    directory = tmp_path / "caches"
+    runs, inodes = [], []
+    for name in ("first", "second"):
+        out = subprocess.run(
+            [sys.executable, "-c", OPTIMISED, str(directory), str(tmp_path / name)], capture_output=True, text=True
+        )
+        assert out.returncode == 0, out.stderr[-3000:]
+        runs.append(out.stdout.strip().splitlines()[-1])
+        inodes.append({p.name: p.stat().st_ino for p in (directory / cache.TRACES).iterdir()})
+    assert runs[0] == "traced ['_solve_one', 'breaks_for', 'rollout_steps', 'sample_metrics']"
+    assert runs[1] == "traced []"
+    assert inodes[1] == inodes[0] and len(inodes[0]) >= 5  # loaded, not traced anew and replaced
+    first, second = (np.load(tmp_path / f"{name}.npz") for name in ("first", "second"))
+    for key in first:
+        np.testing.assert_array_equal(first[key], second[key])
+
+
 Pair = collections.namedtuple("Pair", "a b")
 
 
