@@ -46,40 +46,54 @@ def pytree_dataclass(cls=None, *, static: tuple[str, ...] = ()):
     return wrap if cls is None else wrap(cls)
 
 
+_REGISTERED: dict[str, type] = {}  # serialised name → the class registered under it (this process)
+
+
+def serializable(cls) -> bool:
+    """Whether ``cls`` is registered for :mod:`jax.export`'s serialisation as itself: a class of a reloaded
+    module is not (its name still belongs to the class it replaced), so a program taking it is never stored."""
+    return _REGISTERED.get(f"{cls.__module__}.{cls.__qualname__}") is cls
+
+
 def _static_to_json(aux) -> bytes:
     return json.dumps(list(aux), allow_nan=True).encode()  # TypeError for a value JSON cannot hold: not stored
 
 
+def _tuples(value):
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
+
+
 def _static_from_json(data: bytes) -> tuple:
-    return tuple(json.loads(data))
+    """The static fields back, JSON's lists as the tuples they were (a static field is hashable: never a list)."""
+    return tuple(_tuples(v) for v in json.loads(data))
+
+
+def _register(register, cls, **kwargs) -> None:
+    name = f"{cls.__module__}.{cls.__qualname__}"
+    if register is None or name in _REGISTERED:
+        return
+    try:
+        register(cls, serialized_name=name, **kwargs)
+    except ValueError:  # taken outside this registry: leave it unregistered
+        return
+    _REGISTERED[name] = cls
 
 
 def _register_serialization(cls) -> None:
     """Registers ``cls`` with :func:`jax.export.register_pytree_node_serialization` under its qualified name; a
-    JAX without it, or a name registered already (a module reloaded in a notebook), leaves it unregistered: such
-    a program is then traced in every process."""
-    register = getattr(export, "register_pytree_node_serialization", None)
-    if register is None:
-        return
-    try:
-        register(
-            cls,
-            serialized_name=f"{cls.__module__}.{cls.__qualname__}",
-            serialize_auxdata=_static_to_json,
-            deserialize_auxdata=_static_from_json,
-        )
-    except ValueError:
-        return
+    JAX without it, or a name registered already (a module reloaded in a notebook), leaves it unregistered: a
+    program taking it is then traced in every process."""
+    _register(
+        getattr(export, "register_pytree_node_serialization", None),
+        cls,
+        serialize_auxdata=_static_to_json,
+        deserialize_auxdata=_static_from_json,
+    )
 
 
 def serializable_namedtuple(cls):
     """Registers the NamedTuple ``cls`` (a pytree already) for :mod:`jax.export`'s serialisation under its
     qualified name, so a program taking or returning it can be stored by the trace cache; as for
     :func:`_register_serialization`, a JAX without it or a name taken leaves it unregistered."""
-    register = getattr(export, "register_namedtuple_serialization", None)
-    if register is not None:
-        try:
-            register(cls, serialized_name=f"{cls.__module__}.{cls.__qualname__}")
-        except ValueError:
-            pass
+    _register(getattr(export, "register_namedtuple_serialization", None), cls)
     return cls

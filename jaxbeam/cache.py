@@ -20,11 +20,16 @@ tracing. Measured in second processes (2-core CPU, side by side with the compila
 first ``jb.simulate`` of the paper scenario 1.02–1.11 s → 0.58–0.60 s and ``jb.emulate`` 0.33–0.35 s →
 0.19–0.20 s; ``jaxbeam optimize`` 5.3 s → 3.1–3.3 s with optax and 4.1–4.6 s → 3.3 s with CasADi. Calling a
 stored program still lowers a small wrapper, and JAX then loads its LAPACK kernels (SciPy, ~0.15 s once a
-process). An
-entry is keyed by the program's name, its static arguments, the structure, shapes and dtypes of the others,
-JAX's tracing configuration, the JAX, jaxlib and device versions and a digest of jaxbeam's own source, so an
-edited jaxbeam, another JAX or another shape never meets a stale entry. A call whose arguments hold a class from
-outside jaxbeam (a user's own motion or integrator) is traced as usual. The entries are small (~50 kB); the
+process).
+
+An entry is keyed by the program's name, its static arguments, the structure, shapes and dtypes of the others, JAX's
+tracing configuration, the versions of JAX, jaxlib, NumPy, optax and the device, and a digest of jaxbeam's own
+source, so an edited jaxbeam, another JAX or optax or another shape never meets a stale entry; a process whose
+jaxbeam files change after its import stores and loads nothing. A call whose arguments hold a class from outside
+jaxbeam (a user's own motion or integrator), that runs under ``jax.disable_jit``, on several devices or with arrays
+off the default device is traced as usual, and so is a program whose outputs are weakly typed.
+``JAXBEAM_TRACE_CACHE=off`` (or ``traces=False``) keeps the compilation cache alone: do so in a process that
+patches jaxbeam's own functions, whose Python a stored program never runs. The entries are small (~50 kB); the
 directory may be deleted at any time.
 """
 
@@ -33,18 +38,21 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import importlib.metadata
 import inspect
 import os
 import tempfile
 from pathlib import Path
 
 import jax
-import jaxlib
 from jax import export
 
-__all__ = ["CACHE_ENV", "TRACES", "default_cache_dir", "enable_compilation_cache", "trace_directory"]
+from jaxbeam._pytree import serializable
+
+__all__ = ["CACHE_ENV", "TRACES", "TRACE_ENV", "default_cache_dir", "enable_compilation_cache", "trace_directory"]
 
 CACHE_ENV = "JAXBEAM_CACHE_DIR"
+TRACE_ENV = "JAXBEAM_TRACE_CACHE"  # off: the compilation cache alone
 TRACES = "jaxbeam-traces"  # the trace cache's subdirectory of the compilation cache's directory
 _OFF = ("", "0", "off", "false", "no")
 _FORMAT = "1"  # the layout of an entry's key: bump when it changes
@@ -69,7 +77,9 @@ def default_cache_dir() -> Path | None:
     return Path(base) / "jaxbeam" / "xla"
 
 
-def enable_compilation_cache(directory: str | os.PathLike | None = None, *, min_compile_time_s: float = 0.0):
+def enable_compilation_cache(
+    directory: str | os.PathLike | None = None, *, min_compile_time_s: float = 0.0, traces: bool | None = None
+):
     """Turns on JAX's persistent compilation cache, so programs compiled once are loaded by later processes.
 
     Call it before the first compilation of the process (JAX opens the cache then).
@@ -78,6 +88,9 @@ def enable_compilation_cache(directory: str | os.PathLike | None = None, *, min_
         directory: where to keep the compiled programs (created if missing); default :func:`default_cache_dir`.
         min_compile_time_s: programs that compiled faster than this are not stored (default 0: every program; storing a
             trivial program costs about what compiling it does).
+        traces: also turn on the trace cache (see the module docstring); default True unless the environment
+            variable ``JAXBEAM_TRACE_CACHE`` is ``off`` (``0``, ``false``, ``no``). Leave it off in a process that
+            patches jaxbeam's own functions: a stored program never runs their Python.
 
     Returns:
         The directory in use, or None when the environment turns the cache off (``JAXBEAM_CACHE_DIR=off``) and
@@ -91,6 +104,10 @@ def enable_compilation_cache(directory: str | os.PathLike | None = None, *, min_
         return None
     if not isinstance(min_compile_time_s, int | float) or min_compile_time_s < 0:
         raise ValueError(f"min_compile_time_s={min_compile_time_s!r} must be a number of seconds >= 0")
+    if traces is None:
+        traces = os.environ.get(TRACE_ENV, "on").strip().lower() not in _OFF[1:]
+    elif not isinstance(traces, bool):
+        raise ValueError(f"traces={traces!r} must be True, False or None (the environment's {TRACE_ENV})")
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -102,7 +119,7 @@ def enable_compilation_cache(directory: str | os.PathLike | None = None, *, min_
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_time_s))
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     global _traces
-    _traces = path / TRACES
+    _traces = path / TRACES if traces else None
     return path
 
 
@@ -115,13 +132,33 @@ def trace_directory() -> Path | None:
 # --- the trace cache -------------------------------------------------------------------------------------------
 
 
-@functools.cache
 def _source_digest() -> str:
-    """A digest of every module of the installed jaxbeam: an edited jaxbeam traces its programs anew."""
+    """A digest of every module of the installed jaxbeam (read from disk)."""
     digest = hashlib.sha256()
     for source in sorted(Path(__file__).parent.glob("*.py")):
         digest.update(source.name.encode() + b"\0" + source.read_bytes() + b"\0")
     return digest.hexdigest()
+
+
+_IMPORTED_SOURCE = _source_digest()  # when jaxbeam was imported: the code this process runs
+
+
+def _source_unchanged() -> bool:
+    """jaxbeam's files still read as they did when it was imported. An editable install edited since (or a
+    module reloaded after an edit) runs code the digest does not describe: the trace cache then stays off."""
+    return _source_digest() == _IMPORTED_SOURCE
+
+
+@functools.cache
+def _versions() -> tuple[str, ...]:
+    """The versions of everything a trace runs (optax's transformations, NumPy's constants, JAX itself)."""
+    found = []
+    for name in ("jax", "jaxlib", "numpy", "optax", "ml_dtypes"):
+        try:
+            found.append(f"{name}=={importlib.metadata.version(name)}")
+        except importlib.metadata.PackageNotFoundError:
+            found.append(f"{name} missing")
+    return tuple(found)
 
 
 def _tracing_configuration() -> str:
@@ -138,13 +175,16 @@ def _tracing_configuration() -> str:
 
 def _environment() -> str:
     device = jax.devices()[0]
-    versions = (jax.__version__, getattr(jaxlib, "__version__", ""))
-    return repr((_FORMAT, versions, device.platform, device.client.platform_version, device.device_kind))
+    return repr((_FORMAT, _versions(), device.platform, device.client.platform_version, device.device_kind))
 
 
-def _one_device() -> bool:
-    """Programs are stored for a single device only: a sharded program's export depends on its mesh."""
-    return jax.device_count() == 1
+def _storable_here(leaves) -> bool:
+    """One device, jit not disabled (``jax.disable_jit`` runs the Python body, which a stored program skips), no
+    default device of the user's and every array on the default device: a program is exported for one device."""
+    if jax.device_count() != 1 or jax.config.jax_disable_jit or jax.config.jax_default_device is not None:
+        return False
+    device = jax.devices()[0]
+    return all(x.devices() == {device} for x in leaves if isinstance(x, jax.Array))
 
 
 def _ours(value) -> bool:
@@ -156,12 +196,11 @@ def _ours(value) -> bool:
 
 
 def _node_types_ours(treedef) -> bool:
-    """Every node of ``treedef`` is a builtin container or a jaxbeam class (whose code the source digest covers)."""
+    """Every node of ``treedef`` is a builtin container or a jaxbeam class registered for serialisation as itself
+    (a class of a reloaded module is not: its name still belongs to the class it replaced)."""
     data = treedef.node_data()
-    if data is not None:
-        module = data[0].__module__ or ""
-        if module != "builtins" and not (module == "jaxbeam" or module.startswith("jaxbeam.")):
-            return False
+    if data is not None and (data[0].__module__ or "") != "builtins" and not serializable(data[0]):
+        return False
     return all(_node_types_ours(child) for child in treedef.children())
 
 
@@ -176,10 +215,14 @@ def _parameters(fun) -> tuple[str, ...] | None:
 
 
 def _entry_key(fun, static_argnames, args, kwargs):
-    """``(key, names, dynamic)``: the entry's key and the non-static arguments, or None when this call cannot be
-    stored (a class from outside jaxbeam, an argument JAX cannot describe, a JAX without the APIs used)."""
+    """``(key, static, dynamic_names, dynamic)``: the entry's key, the static arguments and the others, or None
+    when this call cannot be stored (a function without a qualified name, a class from outside jaxbeam, an
+    argument JAX cannot describe, a JAX without the APIs used)."""
+    name = f"{getattr(fun, '__module__', None)}.{getattr(fun, '__qualname__', None)}"
+    if "None" in name.split(".") or not inspect.isfunction(fun) or not hasattr(jax, "typeof"):
+        return None
     names = _parameters(fun)
-    if names is None or not hasattr(jax, "typeof"):
+    if names is None:
         return None
     try:
         bound = inspect.signature(fun).bind(*args, **kwargs)
@@ -192,7 +235,7 @@ def _entry_key(fun, static_argnames, args, kwargs):
     if not all(_ours(v) for v in static.values()):
         return None
     leaves, treedef = jax.tree.flatten(dynamic)
-    if not _node_types_ours(treedef):
+    if not _node_types_ours(treedef) or not _storable_here(leaves):
         return None
     try:
         avals = [str(jax.typeof(x)) for x in leaves]
@@ -201,9 +244,9 @@ def _entry_key(fun, static_argnames, args, kwargs):
     material = repr(
         (
             _environment(),
-            _source_digest(),
+            _IMPORTED_SOURCE,
             _tracing_configuration(),
-            f"{fun.__module__}.{fun.__qualname__}",
+            name,
             sorted((n, type(v).__qualname__, repr(v)) for n, v in static.items()),
             str(treedef),
             avals,
@@ -212,8 +255,9 @@ def _entry_key(fun, static_argnames, args, kwargs):
     return hashlib.sha256(material.encode()).hexdigest(), static, dynamic_names, dynamic
 
 
-_calls: dict = {}  # (entry key, compiler options) → its exported program's jitted call here, or _UNEXPORTABLE
-_UNEXPORTABLE = object()  # a program jax.export refused (a host callback, say): called as jitted, never stored
+_calls: dict = {}  # (function, entry key, compiler options) → the stored program's jitted call, or _UNSTORABLE
+_UNSTORABLE = object()  # a program this process calls as jitted: jax.export refused it, or its first call failed
+_called: set = set()  # slots whose stored program has run once
 
 
 def _load(path: Path):
@@ -240,37 +284,57 @@ def _store(path: Path, exported) -> None:
         return
 
 
+def _exported(fun, static, dynamic_names, dynamic, path: Path):
+    """The program for ``path``: loaded, or exported now and stored; None when it cannot be (jax.export refuses
+    it, or its outputs are weakly typed, which a stored program would not keep)."""
+    exported = _load(path)
+    if exported is not None:
+        return exported
+
+    def closed(*values):
+        return fun(**dict(zip(dynamic_names, values, strict=True)), **static)
+
+    try:
+        exported = export.export(jax.jit(closed))(*dynamic)
+    except Exception:  # noqa: BLE001 - not exportable; a user's error is raised again by the jitted call
+        return None
+    if any(getattr(aval, "weak_type", False) for aval in exported.out_avals):
+        return None
+    if _source_unchanged():  # else the code traced may not be the code the digest describes
+        _store(path, exported)
+    return exported
+
+
 def call_persisted(fun, jitted, static_argnames, compiler_options, args, kwargs):
     """``jitted(*args, **kwargs)`` through the trace cache (see the module docstring) while it is on.
 
     ``jitted`` is ``jax.jit(fun, static_argnames=static_argnames, compiler_options=compiler_options)``; it runs
-    the call when the trace cache is off, when there are several devices (a sharded program's export depends on
-    its mesh) or when the call cannot be stored. Otherwise the program is the stored one (loaded once a process)
-    or, on the first call of its key, exported here, stored and called.
+    the call when the trace cache is off, when the call cannot be stored (several devices, ``jax.disable_jit``,
+    a class from outside jaxbeam, …) or when jaxbeam's source has changed since it was imported. Otherwise the
+    program is the stored one (loaded once a process) or, on the first call of its key, exported here, stored
+    and called; if its first call fails, the process calls ``jitted`` for it from then on.
     """
     directory = _traces
-    keyed = None if directory is None or not _one_device() else _entry_key(fun, static_argnames, args, kwargs)
+    keyed = None if directory is None else _entry_key(fun, static_argnames, args, kwargs)
     if keyed is None:
         return jitted(*args, **kwargs)
     key, static, dynamic_names, dynamic = keyed
-    slot = (key, repr(sorted(compiler_options.items())))
+    slot = (fun, key, repr(sorted(compiler_options.items())))
     call = _calls.get(slot)
     if call is None:
-        path = directory / f"{key}.exported"
-        exported = _load(path)
-        if exported is None:
-
-            def closed(*values):
-                return fun(**dict(zip(dynamic_names, values, strict=True)), **static)
-
-            try:
-                exported = export.export(jax.jit(closed))(*dynamic)
-            except Exception:  # noqa: BLE001 - not exportable; a user's error is raised again by the jitted call
-                exported = None
-            else:
-                _store(path, exported)
-        call = _UNEXPORTABLE if exported is None else jax.jit(exported.call, compiler_options=compiler_options)
+        exported = None
+        if _source_unchanged():
+            exported = _exported(fun, static, dynamic_names, dynamic, directory / f"{key}.exported")
+        call = _UNSTORABLE if exported is None else jax.jit(exported.call, compiler_options=compiler_options)
         _calls[slot] = call
-    if call is _UNEXPORTABLE:
+    if call is _UNSTORABLE:
         return jitted(*args, **kwargs)
-    return call(*dynamic)
+    if slot in _called:
+        return call(*dynamic)
+    try:
+        result = call(*dynamic)
+    except Exception:  # noqa: BLE001 - a stored program that does not fit after all: traced as usual
+        _calls[slot] = _UNSTORABLE
+        return jitted(*args, **kwargs)
+    _called.add(slot)
+    return result

@@ -209,7 +209,6 @@ def _simulate(args) -> int:
     figures = plot.paper_figures(  # written by the helper while this process emulates and renders the animation
         samples, out, formation=f, track=track, paper=paper, fmt=args.format, dpi=args.dpi, background=True
     )
-    movie = []
     try:
         t0 = time.perf_counter()
         emu = jax.tree.map(np.asarray, jb.emulate(f, traj, integrator=integrator))
@@ -221,8 +220,12 @@ def _simulate(args) -> int:
         if sc.output.get("animation", True) and not args.no_animation:
             frames, fps = sc.output.get("frames", 120), sc.output.get("fps", 15)
             movie = plot.animate(f, emu, out / "emulator.gif", frames=frames, fps=fps, track=track)
-    finally:  # the figures are complete (or their temporaries gone) whatever happened meanwhile
-        paths = figures.wait() + movie
+        else:
+            movie = []
+    except BaseException:  # a failed run writes none of its figures (and leaves no temporaries)
+        figures.cancel()
+        raise
+    paths = figures.wait() + movie
     summary = {
         "formation": {
             k: np.asarray(getattr(f, k)).tolist()

@@ -592,8 +592,21 @@ class PendingFigures:
         elif helper is not None:  # it could not be told where its payload is: wait() writes the figures here
             _figure_helper.stop(helper)
 
+    def cancel(self) -> None:
+        """Stops the helper and removes the temporaries: none of the figures is written (for a command that failed
+        after handing them over). Does nothing once :meth:`wait` has returned."""
+        if self._paths is not None:
+            return
+        if self._process is not None:
+            _figure_helper.stop(self._process)
+        for leftover in [*self._temps, self._payload]:
+            if leftover is not None and os.path.exists(leftover):
+                os.unlink(leftover)
+        self._paths = []
+
     def wait(self) -> list[Path]:
-        """Waits for the helper and returns the paths written, in the order given (the same list on later calls)."""
+        """Waits for the helper and returns the paths written, in the order given (the same list on later calls;
+        empty after :meth:`cancel`)."""
         if self._paths is not None:
             return self._paths
         helped = False

@@ -1,6 +1,7 @@
 """The persistent compilation cache the command line turns on: where it lives, how it is turned off, that it fills."""
 
 import collections
+import functools
 import os
 import subprocess
 import sys
@@ -234,8 +235,9 @@ def test_an_entry_is_keyed_by_everything_a_trace_depends_on(monkeypatch):
     assert key(f, SimpleNamespace(a=1), jb.RK4()) is None
     assert key(f, Pair(x, x), jb.RK4()) is None  # a node type from outside jaxbeam
     assert key(f, (x, x), jb.RK4()) is not None
-    monkeypatch.setattr(cache, "_source_digest", lambda: "an edited jaxbeam")
+    monkeypatch.setattr(cache, "_IMPORTED_SOURCE", "an edited jaxbeam")
     assert key(f, x, jb.RK4()) not in (None, base)
+    assert cache._entry_key(functools.partial(_program, f), ("integrator",), (x, jb.RK4()), {}) is None
 
 
 def test_without_the_caches_a_persisted_program_is_the_jitted_one(monkeypatch):
@@ -248,3 +250,75 @@ def test_without_the_caches_a_persisted_program_is_the_jitted_one(monkeypatch):
 
     assert cache.call_persisted(_program, jitted, ("integrator",), {}, (1, 2), {"integrator": 3}) == "jitted"
     assert calls == [((1, 2), {"integrator": 3})]
+
+
+def _weak(x):
+    return x * 2.0
+
+
+def _strong(x):
+    return x * 2.0
+
+
+@pytest.fixture
+def traces(tmp_path, monkeypatch):
+    """The trace cache on in this process, in a temporary directory, with nothing of it kept afterwards."""
+    monkeypatch.setattr(cache, "_traces", tmp_path / cache.TRACES)
+    monkeypatch.setattr(cache, "_calls", {})
+    monkeypatch.setattr(cache, "_called", set())
+    return tmp_path / cache.TRACES
+
+
+def _recording(fun, calls):
+    jitted = jax.jit(fun)
+
+    def call(*args, **kwargs):
+        calls.append(args)
+        return jitted(*args, **kwargs)
+
+    return call
+
+
+def test_what_is_never_stored_runs_as_jitted(traces, monkeypatch):
+    """Weakly typed outputs (a stored program would not keep them), jax.disable_jit (the Python must run) and a
+    jaxbeam whose files changed after its import (the code may not be what the digest says): the jitted call,
+    nothing stored."""
+    calls = []
+    assert float(cache.call_persisted(_weak, _recording(_weak, calls), (), {}, (1.5,), {})) == 3.0
+    assert calls == [(1.5,)] and not traces.exists()  # traced for the export, then called as jitted
+    with jax.disable_jit():
+        calls.clear()
+        cache.call_persisted(_strong, _recording(_strong, calls), (), {}, (np.ones(2),), {})
+        assert len(calls) == 1 and not traces.exists()
+    monkeypatch.setattr(cache, "_IMPORTED_SOURCE", "the source before an edit")
+    calls.clear()
+    cache.call_persisted(_strong, _recording(_strong, calls), (), {}, (np.ones(2),), {})
+    assert len(calls) == 1 and not traces.exists()
+    monkeypatch.undo()
+
+
+def test_a_stored_program_is_called_and_one_that_fails_falls_back(traces, monkeypatch):
+    calls = []
+    out = cache.call_persisted(_strong, _recording(_strong, calls), (), {}, (np.ones(2),), {})
+    np.testing.assert_array_equal(out, [2.0, 2.0])
+    assert calls == [] and len(list(traces.iterdir())) == 1  # exported, stored, called: never the jitted one
+    monkeypatch.setattr(cache, "_calls", {})
+    monkeypatch.setattr(cache, "_called", set())
+    wrong = jax.export.export(jax.jit(lambda a, b: a + b))(np.ones(2), np.ones(2))  # two arguments, not one
+    monkeypatch.setattr(cache, "_exported", lambda *a: wrong)
+    out = cache.call_persisted(_strong, _recording(_strong, calls), (), {}, (np.ones(2),), {})
+    np.testing.assert_array_equal(out, [2.0, 2.0])
+    assert len(calls) == 1 and list(cache._calls.values()) == [cache._UNSTORABLE]
+
+
+def test_traces_can_be_turned_off_alone(tmp_path, monkeypatch):
+    monkeypatch.setattr(cache, "_traces", None)
+    monkeypatch.setenv(cache.TRACE_ENV, "off")
+    assert cache.enable_compilation_cache(tmp_path / "a") == tmp_path / "a" and cache.trace_directory() is None
+    monkeypatch.delenv(cache.TRACE_ENV)
+    cache.enable_compilation_cache(tmp_path / "b", traces=False)
+    assert cache.trace_directory() is None
+    cache.enable_compilation_cache(tmp_path / "c")
+    assert cache.trace_directory() == tmp_path / "c" / cache.TRACES
+    with pytest.raises(ValueError, match="traces='yes' must be True, False or None"):
+        cache.enable_compilation_cache(tmp_path / "d", traces="yes")

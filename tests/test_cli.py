@@ -277,6 +277,17 @@ def test_unwritable_output_and_missing_config(tmp_path, monkeypatch):
     assert code == 2 and "--hitch-offset a:b is invalid" in err
 
 
+def test_a_run_that_fails_after_its_figures_are_handed_over_writes_none_of_them(tmp_path, monkeypatch, config):
+    def broken(*args, **kwargs):
+        raise ValueError("the emulator failed")
+
+    monkeypatch.setattr(jb, "emulate", broken)
+    code, _, err = _run(["simulate", "--config", str(config), "--out", str(tmp_path / "o"), "--dpi", "50"])
+    assert code == 2 and "the emulator failed" in err
+    assert list((tmp_path / "o").iterdir()) == []  # no figure, no temporary
+    assert _figure_helper._spare is None
+
+
 def test_messages_drop_jax_jargon():
     plain = cli._plain
     assert plain("beta_f0 has shape (3,); expected (2,) (write for one formation and use jax.vmap for batches)") == (
