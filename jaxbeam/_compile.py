@@ -113,6 +113,26 @@ def quick_jit(fun=None, *, options=QUICK_COMPILE, persist: bool = False, **jit_k
     return call
 
 
+def persistent_jit(fun=None, **jit_kwargs):
+    """``jax.jit`` with XLA's default options whose top-level calls go through the trace cache (as
+    ``quick_jit(..., persist=True)``, for programs that run long enough to want LLVM's optimisation: a sweep's
+    batch); inside a trace, the same jitted function. ``static_argnames`` is the only ``jax.jit`` option."""
+    if fun is None:
+        return functools.partial(persistent_jit, **jit_kwargs)
+    jitted = jax.jit(fun, **jit_kwargs)
+    static = _persistable(True, jit_kwargs)
+
+    @functools.wraps(fun)
+    def call(*args, **kwargs):
+        if not top_level():
+            return jitted(*args, **kwargs)
+        return cache.call_persisted(fun, jitted, static, {}, args, kwargs)
+
+    call.lower = jitted.lower
+    call._cache_size = jitted._cache_size
+    return call
+
+
 def _persistable(persist: bool, jit_kwargs) -> tuple[str, ...]:
     """The static argument names of a program going through the trace cache (``static_argnames`` is the only
     ``jax.jit`` option it handles)."""

@@ -17,7 +17,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxbeam import _checks
-from jaxbeam._compile import bucket, device_array
+from jaxbeam._compile import bucket, device_array, persistent_jit
 from jaxbeam.formation import Formation
 from jaxbeam.geometry import Corridor, Footprint, check_space
 from jaxbeam.grid import Grid
@@ -55,7 +55,7 @@ def _metrics_one(formation, motion, beta_f0, dt, limits, space, *, n_steps, inte
     return streamed(formation, motion, beta_f0, dt, n_steps, integrator, reduce, init, order=2 if jerk else 1)
 
 
-@partial(jax.jit, static_argnames=("integrator", "jerk", "profile_batched"))
+@persistent_jit(static_argnames=("integrator", "jerk", "profile_batched"))
 def _sweep_batch(
     formations, track, profile, beta_f0, dt, limits, space=(None, None), *, n_steps, integrator, jerk, profile_batched
 ):

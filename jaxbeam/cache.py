@@ -12,15 +12,15 @@ cache is configured by tests/conftest.py), so the command line leaves JAX's conf
 JAX's cache is keyed by the lowered program, so a second process still traces and lowers every program before
 it finds the compiled one: the paper's rollout traces in 0.47 s and lowers in 0.15 s, and then loads in 0.24 s
 (2-core CPU). :func:`enable_compilation_cache` therefore also turns on jaxbeam's *trace cache*, in the
-subdirectory ``jaxbeam-traces``: a top-level call of a program built with ``quick_jit(..., persist=True)`` or
-``batch_jit(..., persist=True)`` (the rollout and the emulator, :func:`jaxbeam.assess`'s metrics, the path table,
-the phase-plane start and the optax backend's breaks and solver) stores its traced and lowered program (a
-:mod:`jax.export` artefact: StableHLO, no Python code) on its first call and later processes call that instead of
-tracing. Measured in second processes (2-core CPU, side by side with the compilation cache alone): a notebook's
-first ``jb.simulate`` of the paper scenario 1.02–1.11 s → 0.58–0.60 s and ``jb.emulate`` 0.33–0.35 s →
-0.19–0.20 s; ``jaxbeam optimize`` 5.3 s → 3.1–3.3 s with optax and 4.1–4.6 s → 3.3 s with CasADi. Calling a
-stored program still lowers a small wrapper, and JAX then loads its LAPACK kernels (SciPy, ~0.15 s once a
-process).
+subdirectory ``jaxbeam-traces``: a top-level call of a program built with ``quick_jit(..., persist=True)``,
+``batch_jit(..., persist=True)`` or ``persistent_jit`` (the rollout and the emulator, :func:`jaxbeam.assess`'s
+metrics, a sweep's batch, the path table, the phase-plane start and the optax backend's breaks and solver) stores
+its traced and lowered program (a :mod:`jax.export` artefact: StableHLO, no Python code) on its first call, and
+later processes call that instead of tracing. Measured in second processes (2-core CPU, side by side with the
+compilation cache alone): a notebook's first ``jb.simulate`` of the paper scenario 1.02–1.11 s → 0.58–0.60 s and
+``jb.emulate`` 0.33–0.35 s → 0.19–0.20 s; ``jaxbeam optimize`` 5.3 s → 3.1–3.3 s with optax and 4.1–4.6 s →
+3.3 s with CasADi; ``jaxbeam sweep`` (20 formations) 5.5–5.7 s → 4.5–5.0 s. Calling a stored program still
+lowers a small wrapper, and JAX then loads its LAPACK kernels (SciPy, ~0.15 s once a process).
 
 An entry is keyed by the program's name, its static arguments, the structure, shapes and dtypes of the others, JAX's
 tracing configuration, the versions of JAX, jaxlib, NumPy, optax and the device, and a digest of jaxbeam's own

@@ -158,11 +158,11 @@ OPTIMISED = textwrap.dedent(
     import sys, jax, numpy as np
     jax.config.update("jax_enable_x64", True)
     import jaxbeam as jb
-    from jaxbeam import _optax_backend, metrics, path
+    from jaxbeam import _optax_backend, batch, metrics, path
     jb.enable_compilation_cache(sys.argv[1])
     traced = []
     for module, name in [(_optax_backend, "_solve_one"), (_optax_backend, "breaks_for"), (path, "rollout_steps"),
-                         (metrics, "sample_metrics")]:  # each runs only while its program is traced
+                         (metrics, "sample_metrics"), (batch, "_metrics_one")]:  # run only while a program is traced
         original = getattr(module, name)
         setattr(module, name, lambda *a, _f=original, _n=name, **k: (traced.append(_n), _f(*a, **k))[1])
     track = jb.make_track([jb.Straight(0.4), jb.Corner(0.5, 1.2, 0.2)])
@@ -170,15 +170,17 @@ OPTIMISED = textwrap.dedent(
     result = jb.optimize.time_optimal(f, track, limits, backend="optax", spans=12)
     traj = jb.simulate(f, track, result.profile, 0.1)
     report = jb.assess(f, traj, limits=limits)
-    np.savez(sys.argv[2], *jax.tree.leaves((result.profile, report.metrics)))
+    swept = jb.sweep(jb.stack([f, jb.Formation(beam_length=0.9)]), track, result.profile, dt=0.1, limits=limits)
+    np.savez(sys.argv[2], *jax.tree.leaves((result.profile, report.metrics, swept)))
     print("traced", sorted(set(traced)))
     """
 )
 
 
-def test_the_optimiser_and_assess_programs_are_stored_and_called_in_a_second_process(tmp_path):
-    """The path table, the optax backend's breaks and solver and assess's metrics: stored by the first process,
-    called by the second without a trace (none of their bodies runs), none replaced, the same numbers."""
+def test_the_optimiser_assess_and_sweep_programs_are_stored_and_called_in_a_second_process(tmp_path):
+    """The path table, the optax backend's breaks and solver, assess's metrics and a sweep's batch: stored by the
+    first process, called by the second without a trace (none of their bodies runs), none replaced, the same
+    numbers."""
     directory = tmp_path / "caches"
     runs, inodes = [], []
     for name in ("first", "second"):
@@ -188,7 +190,7 @@ def test_the_optimiser_and_assess_programs_are_stored_and_called_in_a_second_pro
         assert out.returncode == 0, out.stderr[-3000:]
         runs.append(out.stdout.strip().splitlines()[-1])
         inodes.append({p.name: p.stat().st_ino for p in (directory / cache.TRACES).iterdir()})
-    assert runs[0] == "traced ['_solve_one', 'breaks_for', 'rollout_steps', 'sample_metrics']"
+    assert runs[0] == "traced ['_metrics_one', '_solve_one', 'breaks_for', 'rollout_steps', 'sample_metrics']"
     assert runs[1] == "traced []"
     assert inodes[1] == inodes[0] and len(inodes[0]) >= 5  # loaded, not traced anew and replaced
     first, second = (np.load(tmp_path / f"{name}.npz") for name in ("first", "second"))
