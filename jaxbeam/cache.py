@@ -80,7 +80,8 @@ def default_cache_dir() -> Path | None:
 def enable_compilation_cache(
     directory: str | os.PathLike | None = None, *, min_compile_time_s: float = 0.0, traces: bool | None = None
 ):
-    """Turns on JAX's persistent compilation cache, so programs compiled once are loaded by later processes.
+    """Turns on JAX's persistent compilation cache and jaxbeam's trace cache beside it, so programs compiled (and,
+    for jaxbeam's main programs, traced) once are loaded by later processes.
 
     Call it before the first compilation of the process (JAX opens the cache then).
 
