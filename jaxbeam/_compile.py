@@ -113,26 +113,6 @@ def quick_jit(fun=None, *, options=QUICK_COMPILE, persist: bool = False, **jit_k
     return call
 
 
-def persistent_jit(fun=None, **jit_kwargs):
-    """``jax.jit`` with XLA's default options whose top-level calls go through the trace cache (as
-    ``quick_jit(..., persist=True)``, for programs that run long enough to want LLVM's optimisation: a sweep's
-    batch); inside a trace, the same jitted function. ``static_argnames`` is the only ``jax.jit`` option."""
-    if fun is None:
-        return functools.partial(persistent_jit, **jit_kwargs)
-    jitted = jax.jit(fun, **jit_kwargs)
-    static = _persistable(True, jit_kwargs)
-
-    @functools.wraps(fun)
-    def call(*args, **kwargs):
-        if not top_level():
-            return jitted(*args, **kwargs)
-        return cache.call_persisted(fun, jitted, static, {}, args, kwargs)
-
-    call.lower = jitted.lower
-    call._cache_size = jitted._cache_size
-    return call
-
-
 def _persistable(persist: bool, jit_kwargs) -> tuple[str, ...]:
     """The static argument names of a program going through the trace cache (``static_argnames`` is the only
     ``jax.jit`` option it handles)."""
@@ -146,6 +126,12 @@ def loop_jit(fun=None, **jit_kwargs):
     """:func:`quick_jit` with :data:`LOOP_COMPILE`: for programs that run long enough for LLVM's optimisation to
     pay (the manoeuvre's augmented Lagrangian through the rollout, its IPOPT callbacks)."""
     return quick_jit(fun, options=LOOP_COMPILE, **jit_kwargs)
+
+
+def persistent_jit(fun=None, **jit_kwargs):
+    """:func:`quick_jit` with XLA's default options and ``persist=True``: for programs that run long enough to
+    want LLVM's optimisation (a sweep's batch) and go through the trace cache at top level."""
+    return quick_jit(fun, options={}, persist=True, **jit_kwargs)
 
 
 QUICK_BATCH = 8  # a batch of up to this many rows compiles with QUICK_COMPILE (see batch_jit)

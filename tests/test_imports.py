@@ -221,6 +221,13 @@ def test_jaxbeam_has_no_function_local_imports_outside_cli():
     assert not found, "\n".join(found)
 
 
+def _printed(code: str) -> str:
+    """What ``code`` prints in a fresh interpreter (where nothing is imported yet)."""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-2000:]
+    return out.stdout.strip()
+
+
 def test_import_jaxbeam_imports_matplotlib_only_when_jb_plot_is_used():
     """... and never scipy.interpolate (about 1 s of every import when _spline used SciPy's BSpline)."""
     code = (
@@ -229,9 +236,7 @@ def test_import_jaxbeam_imports_matplotlib_only_when_jb_plot_is_used():
         "type('T', (), {'t': [0.0, 1.0], 'speed': [0.0, 0.2]})()); "
         "print(before, 'matplotlib' in sys.modules, 'matplotlib.pyplot' in sys.modules, type(fig).__name__)"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
-    assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.strip() == "False True False Figure"
+    assert _printed(code) == "False True False Figure"
 
 
 def test_import_jaxbeam_imports_the_optimisers_only_when_jb_optimize_is_used():
@@ -244,6 +249,4 @@ def test_import_jaxbeam_imports_the_optimisers_only_when_jb_optimize_is_used():
         "print(before, listed, [m in sys.modules for m in solvers], optimize is jb.optimize, "
         "jb.optimize.time_optimal.__name__)"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
-    assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.strip() == "[False, False, False] True [True, True, True] True time_optimal"
+    assert _printed(code) == "[False, False, False] True [True, True, True] True time_optimal"
