@@ -205,10 +205,13 @@ def _node_types_ours(treedef) -> bool:
     return all(_node_types_ours(child) for child in treedef.children())
 
 
+_signature = functools.cache(inspect.signature)
+
+
 @functools.cache
 def _parameters(fun) -> tuple[str, ...] | None:
     """The names of ``fun``'s parameters in order; None when it takes ``*args`` or ``**kwargs``."""
-    params = inspect.signature(fun).parameters.values()
+    params = _signature(fun).parameters.values()
     named = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
     if any(p.kind not in named for p in params):
         return None
@@ -226,7 +229,7 @@ def _entry_key(fun, static_argnames, args, kwargs):
     if names is None:
         return None
     try:
-        bound = inspect.signature(fun).bind(*args, **kwargs)
+        bound = _signature(fun).bind(*args, **kwargs)
     except TypeError:
         return None  # the jitted call raises the usual error
     bound.apply_defaults()
@@ -286,8 +289,11 @@ def _store(path: Path, exported) -> None:
 
 
 def _exported(fun, static, dynamic_names, dynamic, path: Path):
-    """The program for ``path``: loaded, or exported now and stored; None when it cannot be (jax.export refuses
-    it, or its outputs are weakly typed, which a stored program would not keep)."""
+    """The program for ``path``: loaded, or exported now and stored; None when it cannot be (jaxbeam's source has
+    changed since its import, jax.export refuses it, or its outputs are weakly typed, which a stored program would
+    not keep)."""
+    if not _source_unchanged():  # the code this process runs may not be the code the digest describes
+        return None
     exported = _load(path)
     if exported is not None:
         return exported
@@ -301,8 +307,7 @@ def _exported(fun, static, dynamic_names, dynamic, path: Path):
         return None
     if any(getattr(aval, "weak_type", False) for aval in exported.out_avals):
         return None
-    if _source_unchanged():  # else the code traced may not be the code the digest describes
-        _store(path, exported)
+    _store(path, exported)
     return exported
 
 
@@ -323,9 +328,7 @@ def call_persisted(fun, jitted, static_argnames, compiler_options, args, kwargs)
     slot = (fun, key, repr(sorted(compiler_options.items())))
     call = _calls.get(slot)
     if call is None:
-        exported = None
-        if _source_unchanged():
-            exported = _exported(fun, static, dynamic_names, dynamic, directory / f"{key}.exported")
+        exported = _exported(fun, static, dynamic_names, dynamic, directory / f"{key}.exported")
         call = _UNSTORABLE if exported is None else jax.jit(exported.call, compiler_options=compiler_options)
         _calls[slot] = call
     if call is _UNSTORABLE:
