@@ -15,14 +15,14 @@ span (:class:`~jaxbeam._spline.LocalBasis`, 4 multiply-adds a point); the gradie
 each span nearest their limits, re-chosen at every check of the exact objective on the dense grid (a limit's
 maximum within a span moves little over a few steps). The whole solve (start, Adam in
 ``lax.scan`` chunks inside a ``lax.while_loop`` until converged, exact final time-scaling) is one jitted
-function mapped over formations (``lax.map``, ``batch_size`` of them ``vmap``-ed at a time; with several
-devices, each maps over its share of the batch through ``shard_map``). One formation runs as a batch of one,
-through the same compiled code.
+function over the batch: ``batch_size`` formations ``vmap``-ed at a time, each slot taking the next formation
+as soon as its own has converged (:func:`_solve_pool`); with several devices, each works through its share of
+the batch (``shard_map``). One formation runs as a batch of one, through the same compiled code.
 """
 
 from __future__ import annotations
 
-from functools import partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -32,7 +32,7 @@ import optax
 from jaxbeam import _spline
 from jaxbeam._compile import batch_jit, device_array
 from jaxbeam._devices import shard_map, spread
-from jaxbeam._phase_plane import best_start, breaks_for
+from jaxbeam._phase_plane import best_start, breaks_for, start_plans
 from jaxbeam._status import Status
 from jaxbeam._time_scaling import Gains, local_violation, log_slowdowns, recheck_per_span
 from jaxbeam.limits import TracedLimits
@@ -69,103 +69,191 @@ def _cosine(x):
     return 0.05 + 0.95 * 0.5 * (1 + jnp.cos(jnp.pi * jnp.minimum(x, 1.0)))
 
 
-def _solve_one(
-    table,
-    breaks,
-    polynomials,
-    length,
-    lr,
-    t_start,
-    t_end,
-    tol,
-    max_steps,
-    *,
-    active,
-    patience,
-    pps,
-    limits,
-    anneal,
-    chunk,
-):
-    """On the spline's ``breaks`` (spans + 1,) and their ``polynomials`` (:func:`jaxbeam._spline.span_polynomials`),
-    Adam in chunks of ``chunk`` steps, each followed by a check of the exact objective log(T·k) on the dense grid
-    (``pps`` points a span), until over the last ``patience`` checks the best value improved by less than ``tol``
-    per 100 steps (or ``max_steps``). The temperature anneals geometrically from ``t_start`` to ``t_end`` over
-    ``anneal`` steps while the learning rate follows a cosine from lr to lr/20, where both then stay. Between
-    checks the gradient sees only each span's ``active`` dense points that were nearest their limits at the last
-    check (every point when ``active`` ≥ the grid's).
+class _Start(NamedTuple):
+    """One formation's fixed data in the solve: the table's :class:`~jaxbeam._time_scaling.Gains`, the dense
+    span-local grid, Adam's per-coefficient step scale, the start c0 (M,), its exact objective v0 and its
+    per-point log slow-downs (spans·pps,)."""
 
-    Returns:
-        (c, T) of the best iterate exactly time-scaled on the dense grid and the final re-check's, log k of that
-        scaling, the steps taken, converged, the breaks (spans + 1,), the largest limit excess on the re-check grid.
-    """
-    gains = Gains.of(table, limits.max_jerk is not None)
-    dense = _spline.local_basis(breaks, pps, polynomials)
-    c0 = best_start(table, gains, limits, breaks, dense, length)
-    # Adam moves every coefficient alike, but on a short span a coefficient's step moves the acceleration
-    # ~1/width more: steps in proportion to each function's support (all 1 on uniform breaks)
-    precondition = dense.w / jnp.mean(dense.w)
+    gains: Gains
+    dense: _spline.LocalBasis
+    precondition: jax.Array
+    c0: jax.Array
+    v0: jax.Array
+    logs0: jax.Array
+
+
+class _Iterate(NamedTuple):
+    """One formation's solve between checks: c, Adam's state, steps taken, the best iterate so far, the best
+    values of the last ``patience`` checks (oldest first), the last check's log slow-downs, converged."""
+
+    c: jax.Array
+    opt_state: tuple
+    n: jax.Array
+    best: jax.Array
+    history: jax.Array
+    logs: jax.Array
+    done: jax.Array
+
+
+class _Adam(NamedTuple):
+    """The pieces of one formation's solve (:func:`_adam`): ``setup``, ``init``, ``chunk``, ``going`` and
+    ``finish``, each for one formation (vmapped by :func:`_solve_pool`)."""
+
+    setup: object
+    init: object
+    chunk: object
+    going: object
+    finish: object
+
+
+def _adam(length, lr, t_start, t_end, tol, max_steps, *, active, patience, pps, limits, anneal, chunk):
+    """One formation's solve, in pieces: from the best of the phase-plane plans (:func:`best_start`) on the
+    spline's breaks, Adam in chunks of ``chunk`` steps, each followed by a check of the exact objective log(T·k)
+    on the dense grid (``pps`` points a span), until over the last ``patience`` checks the best value improved
+    by less than ``tol`` per 100 steps (or ``max_steps``). The temperature anneals geometrically from
+    ``t_start`` to ``t_end`` over ``anneal`` steps while the learning rate follows a cosine from lr to lr/20,
+    where both then stay. Between checks the gradient sees only each span's ``active`` dense points that were
+    nearest their limits at the last check (every point when ``active`` ≥ the grid's). ``finish`` time-scales
+    the best iterate exactly on the dense grid and the final re-check's."""
     grad = jax.grad(log_scaled_duration)
     opt = optax.chain(optax.scale_by_adam(), optax.scale_by_schedule(lambda n: -lr * _cosine(n / anneal)))
+    window = chunk * patience  # steps over which the best must improve by tol per 100 steps
 
-    def exact(c):
+    def exact(gains, dense, c):
         duration, logs = log_slowdowns(c, gains, dense, limits, length)
         return jnp.log(duration) + jnp.max(logs), logs
 
-    def nearest(logs):
+    def setup(table, breaks, polynomials, plans):
+        gains = Gains.of(table, limits.max_jerk is not None)
+        dense = _spline.local_basis(breaks, pps, polynomials)
+        c0 = best_start(table, gains, limits, breaks, dense, length, plans)
+        v0, logs0 = exact(gains, dense, c0)
+        # Adam moves every coefficient alike, but on a short span a coefficient's step moves the acceleration
+        # ~1/width more: steps in proportion to each function's support (all 1 on uniform breaks)
+        return _Start(gains, dense, dense.w / jnp.mean(dense.w), c0, v0, logs0)
+
+    def init(start):
+        zero, history = jnp.asarray(0, jnp.int32), jnp.full(patience + 1, start.v0)
+        return _Iterate(start.c0, opt.init(start.c0), zero, start.c0, history, start.logs0, jnp.asarray(False))
+
+    def nearest(dense, logs):
         if active >= dense.pps:
             return dense
         return dense.select(_top_points(logs.reshape(dense.spans, dense.pps), active))
 
-    def run_chunk(state):
-        c, opt_state, n, best, history, logs, _ = state  # history: best values of the last `patience` checks
-        points = nearest(logs)
+    def run_chunk(start, state):
+        points = nearest(start.dense, state.logs)
 
-        def step(state, n):
-            c, opt_state = state
+        def step(carry, n):
+            c, opt_state = carry
             temperature = jnp.maximum(t_end, t_start * (t_end / t_start) ** (n / anneal))
-            updates, opt_state = opt.update(grad(c, gains, points, limits, length, temperature), opt_state, c)
-            updates = updates * precondition
-            c = optax.projections.projection_non_negative(optax.apply_updates(c, updates))
+            g = grad(c, start.gains, points, limits, length, temperature)
+            updates, opt_state = opt.update(g, opt_state, c)
+            c = optax.projections.projection_non_negative(optax.apply_updates(c, updates * start.precondition))
             return (c / jnp.mean(c), opt_state), None
 
-        (c, opt_state), _ = jax.lax.scan(step, (c, opt_state), n + jnp.arange(chunk))
-        value, logs = exact(c)
-        best_value = history[-1]
-        best = jnp.where(value < best_value, c, best)
-        history = jnp.append(history[1:], jnp.minimum(value, best_value))
-        window = chunk * patience  # steps over which the best must improve by tol per 100 steps
-        done = (n + chunk >= anneal + window) & (history[0] - history[-1] < tol * window / 100)
-        return c, opt_state, n + chunk, best, history, logs, done
+        (c, opt_state), _ = jax.lax.scan(step, (state.c, state.opt_state), state.n + jnp.arange(chunk))
+        value, logs = exact(start.gains, start.dense, c)
+        best_value = state.history[-1]
+        best = jnp.where(value < best_value, c, state.best)
+        history = jnp.append(state.history[1:], jnp.minimum(value, best_value))
+        n = state.n + chunk
+        done = (n >= anneal + window) & (history[0] - history[-1] < tol * window / 100)
+        return _Iterate(c, opt_state, n, best, history, logs, done)
 
     def going(state):
-        return (~state[-1]) & (state[2] < max_steps)
+        return (~state.done) & (state.n < max_steps)
 
-    v0, logs0 = exact(c0)
-    start = (c0, opt.init(c0), jnp.asarray(0, jnp.int32), c0, jnp.full(patience + 1, v0), logs0, jnp.asarray(False))
-    _, _, n, c, _, _, done = jax.lax.while_loop(going, run_chunk, start)
-    duration, logs = log_slowdowns(c, gains, dense, limits, length)  # exact scaling on the dense grid
-    log_k = jnp.max(logs)
-    recheck = _spline.local_basis(breaks, recheck_per_span(dense.spans), polynomials)  # and the final re-check's
-    if recheck.pps != dense.pps:
-        log_k = jnp.maximum(log_k, jnp.max(log_slowdowns(c, gains, recheck, limits, length)[1]))
-    k = jnp.exp(log_k)
-    c, duration = c / k, duration * k
-    return c, duration, log_k, n, done, breaks, local_violation(c, gains, recheck, limits, length)
+    def finish(start, breaks, polynomials, c):
+        gains, dense = start.gains, start.dense
+        duration, logs = log_slowdowns(c, gains, dense, limits, length)  # exact scaling on the dense grid
+        log_k = jnp.max(logs)
+        recheck = _spline.local_basis(breaks, recheck_per_span(dense.spans), polynomials)  # and the re-check's
+        if recheck.pps != dense.pps:
+            log_k = jnp.maximum(log_k, jnp.max(log_slowdowns(c, gains, recheck, limits, length)[1]))
+        k = jnp.exp(log_k)
+        c, duration = c / k, duration * k
+        return c, duration, log_k, local_violation(c, gains, recheck, limits, length)
 
+    return _Adam(setup, init, run_chunk, going, finish)
+
+
+def _where(mask, new, old):
+    """Per slot (S,) ``new`` where ``mask``, else ``old``: for every leaf of the (S, ...) pytrees."""
+    return jax.tree.map(lambda a, b: jnp.where(mask.reshape(mask.shape + (1,) * (a.ndim - 1)), a, b), new, old)
+
+
+def _solve_pool(solve: _Adam, slots: int, valid, tables, breaks, polynomials, plans):
+    """The first ``valid`` (traced) of K formations (leading axis; the rest are padding, never solved) through
+    ``slots`` vmapped solves: whenever a slot's formation stops (converged or ``max_steps``), the next formation
+    takes the slot, so no slot waits for the slowest of a group (grouped in fours, the 256-formation benchmark had
+    run 1.2× the steps it needed). Each formation runs the same steps as alone. Returns, per formation, c (K, M),
+    T, log k, steps, converged and the re-check's largest excess."""
+    count = breaks.shape[0]
+    slots = min(slots, count)
+    starts = jax.vmap(solve.setup)(tables, breaks, polynomials, plans)
+
+    def assign(index):  # a slot's formation, or count (idle) once none is left
+        return jnp.where(index < valid, index, count)
+
+    def take(index):  # the starts of the slots' formations; an idle slot computes the last one's
+        return jax.tree.map(lambda x: x[jnp.minimum(index, count - 1)], starts)
+
+    index = assign(jnp.arange(slots))
+    results = (jnp.zeros_like(starts.c0), jnp.zeros(count, jnp.int32), jnp.zeros(count, bool))  # best c, steps, done
+    carry = (index, take(index), jax.vmap(solve.init)(take(index)), jnp.asarray(slots), results)
+
+    def hand_over(carry, finished):  # finished slots store their formation's result and take the next one
+        index, slot_starts, states, upcoming, (best, steps, done) = carry
+        into = jnp.where(finished, index, count)  # count: dropped
+        best = best.at[into].set(states.best, mode="drop")
+        steps = steps.at[into].set(states.n, mode="drop")
+        done = done.at[into].set(states.done, mode="drop")
+        index = jnp.where(finished, assign(upcoming + jnp.cumsum(finished) - 1), index)
+        fresh = take(index)
+        slot_starts = _where(finished, fresh, slot_starts)
+        states = _where(finished, jax.vmap(solve.init)(fresh), states)
+        return index, slot_starts, states, upcoming + jnp.sum(finished), (best, steps, done)
+
+    def body(carry):
+        index, slot_starts, states, upcoming, results = carry
+        running = (index < count) & jax.vmap(solve.going)(states)
+        states = _where(running, jax.vmap(solve.chunk)(slot_starts, states), states)
+        finished = (index < count) & ~jax.vmap(solve.going)(states)
+        carry = (index, slot_starts, states, upcoming, results)
+        return jax.lax.cond(jnp.any(finished), hand_over, lambda carry, _: carry, carry, finished)
+
+    *_, (best, steps, done) = jax.lax.while_loop(lambda carry: jnp.any(carry[0] < count), body, carry)
+    c, duration, log_k, violation = jax.vmap(solve.finish)(starts, breaks, polynomials, best)
+    return c, duration, log_k, steps, done, violation
+
+
+POOL_PER_SLOT = 8  # formations a slot works through per pool (a pool's starts are kept: ~0.5 MB a formation)
 
 _STATIC = ("active", "patience", "pps", "anneal", "chunk", "batch_size", "mesh")  # max_steps is traced
 
 
 def _solve_batch(tables, splines, scalars, limits, *, active, patience, pps, anneal, chunk, batch_size, mesh):
-    """The batch in one compiled loop, ``batch_size`` formations vmapped at a time (``lax.map``), so each group
-    stops at its own convergence rather than at the slowest formation's. With a ``mesh`` (several devices) each
-    device maps over its own slice of the batch (``shard_map``)."""
+    """The batch in one compiled loop: pools of up to ``POOL_PER_SLOT · batch_size`` formations one after
+    another (``lax.map``; the last padded, its padding never solved), each worked through by ``batch_size``
+    vmapped solves (:func:`_solve_pool`). With a ``mesh`` (several devices) each device works through its own
+    slice of the batch (``shard_map``)."""
 
     def mapped(tables, splines, scalars, limits):
-        fixed = dict(active=active, patience=patience, pps=pps, anneal=anneal, chunk=chunk)
-        run = partial(_solve_one, limits=limits, **fixed)
-        return jax.lax.map(lambda x: run(x[0], *x[1], *scalars), (tables, splines), batch_size=batch_size)
+        solve = _adam(*scalars, limits=limits, active=active, patience=patience, pps=pps, anneal=anneal, chunk=chunk)
+        count = splines[0].shape[0]
+        pool = min(POOL_PER_SLOT * batch_size, count)
+        pools = -(-count // pool)
+        rows = jax.tree.map(
+            lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pools * pool - count, 0)]), (tables, *splines)
+        )
+        rows = jax.tree.map(lambda x: x.reshape(pools, pool, *x.shape[1:]), rows)
+        valid = jnp.minimum(pool, count - pool * jnp.arange(pools))
+        out = jax.lax.map(lambda x: _solve_pool(solve, batch_size, x[0], *x[1]), (valid, rows))
+        c, duration, log_k, steps, done, violation = jax.tree.map(
+            lambda x: x.reshape(pools * pool, *x.shape[2:])[:count], out
+        )
+        return c, duration, log_k, steps, done, splines[0], violation
 
     if mesh is None:
         return mapped(tables, splines, scalars, limits)
@@ -204,7 +292,8 @@ def resolve_options(options, limits, points_per_span, adaptive: bool = True) -> 
     minimum time on the dense grid), ``active_points`` (of each span's dense points, how many the gradient sees
     between checks: those nearest their limits at the last check), ``patience`` (the solve stops once the best
     minimum time has improved by less than ``tol`` relative per 100 steps over the last ``patience`` checks),
-    ``batch_size`` (formations vmapped at a time). Unknown keys are an error naming the valid ones.
+    ``batch_size`` (formations vmapped at a time: slots, each of which takes the next formation once its own has
+    converged). Unknown keys are an error naming the valid ones.
     """
     # without a jerk limit the phase-plane start is within 0.4-6% of the optimum (the spline rounds the profile's
     # corners): a short, gentle polish. The gradient sees each span's 4 of 10 points nearest their limits,
@@ -233,17 +322,24 @@ def resolve_options(options, limits, points_per_span, adaptive: bool = True) -> 
     return opts
 
 
+# formations planned at a time: the phase plane's scans over 2 001 stations, 256 formations on a 2-core CPU, took
+# 175 ms vmapped over all, 72 ms 32 at a time (their arrays stay in cache), 82 ms 4 at a time, 114 ms 1 at a time
+PLAN_GROUP = 32
+
+
 @batch_jit(persist=True, static_argnames=("spans", "adaptive"))
 def _placed(tables, limits, given, *, spans, adaptive):
-    """Per formation the breaks (placed, or the ``given`` ones) and their span polynomials, (B, spans + 1) and
-    (B, spans, 4, 4): computed on the whole batch before it is spread over devices, so that a formation's spline
-    never depends on how many devices share the batch (fused batched code rounds differently)."""
+    """Per formation the breaks (placed, or the ``given`` ones), their span polynomials and the phase-plane plans
+    the solve starts from, (B, spans + 1), (B, spans, 4, 4) and (B, plans, stations): computed on the whole batch
+    before it is spread over devices, so that a formation's spline never depends on how many devices share the
+    batch (fused batched code rounds differently), and planned once (the adaptive breaks follow the first)."""
 
     def one(table, given):
-        breaks = breaks_for(table, limits, spans, adaptive, given)
-        return breaks, _spline.span_polynomials(breaks)
+        plans = start_plans(table, limits)  # once: the adaptive breaks' plan is the first (scale 1)
+        breaks = breaks_for(table, limits, spans, adaptive, given, plan=plans[0])
+        return breaks, _spline.span_polynomials(breaks), plans
 
-    return jax.vmap(one)(tables, given)
+    return jax.lax.map(lambda x: one(*x), (tables, given), batch_size=PLAN_GROUP)
 
 
 def solve(tables, spans, length, limits, opts, points_per_span, placement):

@@ -264,7 +264,7 @@ def time_optimal(
     Args:
         formation: one formation, or (``backend="optax"`` only) a batch with leading axis B.
         track: the exact path of M. limits: :class:`~jaxbeam.limits.WheelLimits`.
-        backend: ``"casadi"`` (IPOPT) or ``"optax"`` (exact time-scaling penalty + Adam, batched with ``lax.map``).
+        backend: ``"casadi"`` (IPOPT) or ``"optax"`` (exact time-scaling penalty + Adam, batched: vmapped slots).
         spans: spline spans, the optimisation grid (default 200; ``intervals=`` is its deprecated old name).
         points_per_span: limit check points per span in the solve (CasADi: default 2 on adaptive breaks, 1 on
             uniform ones, to which it adds points where a 10-per-span re-check finds a limit exceeded; optax: the
