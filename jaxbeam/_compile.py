@@ -135,6 +135,20 @@ def persistent_jit(fun=None, **jit_kwargs):
 
 
 QUICK_BATCH = 8  # a batch of up to this many rows compiles with QUICK_COMPILE (see batch_jit)
+CACHE_GROUP = 32  # rows a batch program vmaps at a time over per-formation work (see grouped)
+
+
+def grouped(fun, group: int = CACHE_GROUP):
+    """``jax.vmap(fun)`` over the leading axis of every argument, computed ``group`` rows at a time (``lax.map``).
+
+    Vmapped over a whole large batch, per-formation arrays of ~2 000 stations leave the CPU's cache: on 256
+    formations (2-core CPU) the phase plane's scans took 175 ms vmapped over all and 72 ms 32 at a time (82 ms
+    4 at a time, 114 ms one at a time), the returned profiles' re-check 94 ms and 39 ms."""
+
+    def mapped(*args):
+        return jax.lax.map(lambda row: fun(*row), args, batch_size=group)
+
+    return mapped
 
 
 def batch_jit(fun=None, *, persist: bool = False, **jit_kwargs):

@@ -30,7 +30,7 @@ import numpy as np
 import optax
 
 from jaxbeam import _spline
-from jaxbeam._compile import batch_jit, device_array
+from jaxbeam._compile import batch_jit, device_array, grouped
 from jaxbeam._devices import shard_map, spread
 from jaxbeam._phase_plane import best_start, breaks_for, start_plans
 from jaxbeam._status import Status
@@ -322,11 +322,6 @@ def resolve_options(options, limits, points_per_span, adaptive: bool = True) -> 
     return opts
 
 
-# formations planned at a time: the phase plane's scans over 2 001 stations, 256 formations on a 2-core CPU, took
-# 175 ms vmapped over all, 72 ms 32 at a time (their arrays stay in cache), 82 ms 4 at a time, 114 ms 1 at a time
-PLAN_GROUP = 32
-
-
 @batch_jit(persist=True, static_argnames=("spans", "adaptive"))
 def _placed(tables, limits, given, *, spans, adaptive):
     """Per formation the breaks (placed, or the ``given`` ones), their span polynomials and the phase-plane plans
@@ -339,7 +334,7 @@ def _placed(tables, limits, given, *, spans, adaptive):
         breaks = breaks_for(table, limits, spans, adaptive, given, plan=plans[0])
         return breaks, _spline.span_polynomials(breaks), plans
 
-    return jax.lax.map(lambda x: one(*x), (tables, given), batch_size=PLAN_GROUP)
+    return grouped(one)(tables, given)  # in groups that stay in cache
 
 
 def solve(tables, spans, length, limits, opts, points_per_span, placement):

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxbeam import _piecewise, _spline
-from jaxbeam._compile import array_namespace, batch_jit, device_array, host_rows, on_host, quick_jit
+from jaxbeam._compile import array_namespace, batch_jit, device_array, grouped, host_rows, on_host, quick_jit
 from jaxbeam._pytree import serializable_namedtuple
 from jaxbeam.limits import TracedLimits
 from jaxbeam.path import interpolate, linear_cells
@@ -306,8 +306,9 @@ def _profile_excess(knots, coeffs, table, limits, tau):
     return xp.where(finite, worst - 1.0, xp.inf)
 
 
-# a batch of more than QUICK_BATCH profiles, one program: XLA's defaults (throughput); fewer run on the host
-_profile_excesses = batch_jit(jax.vmap(_profile_excess, in_axes=(0, 0, 0, None, 0)))
+@batch_jit  # a batch of more than QUICK_BATCH profiles, one program: XLA's defaults; fewer run on the host
+def _profile_excesses(knots, coeffs, tables, limits, tau):
+    return grouped(lambda k, c, t, x: _profile_excess(k, c, t, limits, x))(knots, coeffs, tables, tau)
 
 
 def profile_violation(profile, table, limits):

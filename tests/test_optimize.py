@@ -329,7 +329,6 @@ def test_batched_optax_equals_per_formation(batch, track):
     np.testing.assert_array_equal(given.duration, batch.duration)  # the same breaks: the same solve
 
 
-
 def test_slots_take_the_next_formation_and_each_result_lands_on_its_own(batch, track):
     """Two slots over the batch in reverse order: one slot solves two formations one after the other (the second
     from its own start once the first has converged), and every formation gets its own steps and duration."""
@@ -339,6 +338,7 @@ def test_slots_take_the_next_formation_and_each_result_lands_on_its_own(batch, t
     np.testing.assert_array_equal(slots.iterations[::-1], batch.iterations)
     np.testing.assert_allclose(slots.duration[::-1], batch.duration, rtol=1e-12)
     np.testing.assert_allclose(slots.profile.coeffs[::-1], batch.profile.coeffs, rtol=1e-9, atol=1e-12)
+
 
 @pytest.mark.slow
 def test_batch_spread_over_several_devices_matches_one_device(multi_device_child, batch):
