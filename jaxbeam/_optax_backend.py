@@ -228,21 +228,24 @@ def _solve_pool(solve: _Adam, slots: int, valid, tables, breaks, polynomials, pl
     return c, duration, log_k, steps, done, violation
 
 
-POOL_PER_SLOT = 8  # formations a slot works through per pool (a pool's starts are kept: ~0.5 MB a formation)
+# formations a pool works through: at least POOL, and POOL_PER_SLOT a slot (a pool's starts are kept, ~0.5 MB a
+# formation; the slots idle while a pool's last formations finish: 256 formations on 2 CPU devices solved in
+# 2.55-2.63 s in pools of 8, 2.45-2.52 s of 32, 2.32-2.33 s of 128)
+POOL, POOL_PER_SLOT = 128, 8
 
 _STATIC = ("active", "patience", "pps", "anneal", "chunk", "batch_size", "mesh")  # max_steps is traced
 
 
 def _solve_batch(tables, splines, scalars, limits, *, active, patience, pps, anneal, chunk, batch_size, mesh):
-    """The batch in one compiled loop: pools of up to ``POOL_PER_SLOT · batch_size`` formations one after
-    another (``lax.map``; the last padded, its padding never solved), each worked through by ``batch_size``
+    """The batch in one compiled loop: pools of up to ``max(POOL, POOL_PER_SLOT · batch_size)`` formations one
+    after another (``lax.map``; the last padded, its padding never solved), each worked through by ``batch_size``
     vmapped solves (:func:`_solve_pool`). With a ``mesh`` (several devices) each device works through its own
     slice of the batch (``shard_map``)."""
 
     def mapped(tables, splines, scalars, limits):
         solve = _adam(*scalars, limits=limits, active=active, patience=patience, pps=pps, anneal=anneal, chunk=chunk)
         count = splines[0].shape[0]
-        pool = min(POOL_PER_SLOT * batch_size, count)
+        pool = min(max(POOL, POOL_PER_SLOT * batch_size), count)
         pools = -(-count // pool)
         rows = jax.tree.map(
             lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pools * pool - count, 0)]), (tables, *splines)
