@@ -142,8 +142,9 @@ def grouped(fun, group: int = CACHE_GROUP):
     """``jax.vmap(fun)`` over the leading axis of every argument, computed ``group`` rows at a time (``lax.map``).
 
     Vmapped over a whole large batch, per-formation arrays of ~2 000 stations leave the CPU's cache: on 256
-    formations (2-core CPU) the phase plane's scans took 175 ms vmapped over all and 72 ms 32 at a time (82 ms
-    4 at a time, 114 ms one at a time), the returned profiles' re-check 94 ms and 39 ms."""
+    formations (2-core CPU) the phase plane took 175 ms vmapped over all and 72 ms 32 at a time (82 ms 4 at a
+    time, 114 ms one at a time), the returned profiles' re-check 94 ms and 39 ms. A program bound by its loop's
+    steps wants the whole batch instead (the path table's rollout: 1.04 s vmapped over 256, 1.14 s 64 at a time)."""
 
     def mapped(*args):
         return jax.lax.map(lambda row: fun(*row), args, batch_size=group)

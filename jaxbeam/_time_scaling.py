@@ -268,7 +268,8 @@ def log_slowdowns(c, gains: Gains, local, limits, length):
 
     The max over a point's wheels is exact (the optax objective smooths only the one over points), which keeps
     transcendentals to a few per point. Arguments as for :func:`limit_ratios`. Jitted, so that the optax solve's
-    several calls on the same grid (start, checks, final scaling) trace it once (its first call 3.66 → 3.54 s).
+    several calls on the same grid (start, checks, final scaling) trace it once (the solver's trace 0.84 → 0.78 s,
+    its lowering 0.26 → 0.22 s).
     """
     duration, ratios = limit_ratios(c, gains, local, limits, length)
     powers = [1, 2, 3][: 2 if limits.max_jerk is None else 3] + ([1] if limits.max_speed is not None else [])
