@@ -32,7 +32,7 @@ import optax
 from jaxbeam import _spline
 from jaxbeam._compile import batch_jit, device_array, grouped
 from jaxbeam._devices import shard_map, spread
-from jaxbeam._phase_plane import best_start, breaks_for, start_plans
+from jaxbeam._phase_plane import best_start, planned_breaks
 from jaxbeam._status import Status
 from jaxbeam._time_scaling import Gains, local_violation, log_slowdowns, recheck_per_span
 from jaxbeam.limits import TracedLimits
@@ -333,8 +333,7 @@ def _placed(tables, limits, given, *, spans, adaptive):
     batch (fused batched code rounds differently), and planned once (the adaptive breaks follow the first)."""
 
     def one(table, given):
-        plans = start_plans(table, limits)  # once: the adaptive breaks' plan is the first (scale 1)
-        breaks = breaks_for(table, limits, spans, adaptive, given, plan=plans[0])
+        plans, breaks = planned_breaks(table, limits, spans, adaptive, given)
         return breaks, _spline.span_polynomials(breaks), plans
 
     return grouped(one)(tables, given)  # in groups that stay in cache

@@ -193,10 +193,16 @@ def breaks_for(table, limits, spans: int, adaptive: bool, given=None, plan=None)
     return uniform if given is None or adaptive else jnp.asarray(given, table.s.dtype)
 
 
+def planned_breaks(table, limits, spans: int, adaptive: bool, given=None):
+    """(plans, breaks): the :func:`start_plans` and the spline's :func:`breaks_for`, planned once (the adaptive
+    breaks follow the first plan, at scale 1); JAX, traceable."""
+    plans = start_plans(table, limits)
+    return plans, breaks_for(table, limits, spans, adaptive, given, plan=plans[0])
+
+
 @quick_jit(persist=True, static_argnames=("spans", "adaptive"))
 def _placed_start(table, limits, length, spans, adaptive, given):
-    plans = start_plans(table, limits)  # once: the adaptive breaks' plan is the first (scale 1)
-    breaks = breaks_for(table, limits, spans, adaptive, given, plan=plans[0])
+    plans, breaks = planned_breaks(table, limits, spans, adaptive, given)
     gains = Gains.of(table, limits.max_jerk is not None)
     return breaks, best_start(table, gains, limits, breaks, _spline.local_basis(breaks, 10), length, plans)
 

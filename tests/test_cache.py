@@ -161,7 +161,7 @@ OPTIMISED = textwrap.dedent(
     from jaxbeam import _optax_backend, batch, metrics, path
     jb.enable_compilation_cache(sys.argv[1])
     traced = []
-    for module, name in [(_optax_backend, "_solve_pool"), (_optax_backend, "breaks_for"), (path, "rollout_steps"),
+    for module, name in [(_optax_backend, "_solve_pool"), (_optax_backend, "planned_breaks"), (path, "rollout_steps"),
                          (metrics, "sample_metrics"), (batch, "_metrics_one")]:  # run only while a program is traced
         original = getattr(module, name)
         setattr(module, name, lambda *a, _f=original, _n=name, **k: (traced.append(_n), _f(*a, **k))[1])
@@ -190,7 +190,7 @@ def test_the_optimiser_assess_and_sweep_programs_are_stored_and_called_in_a_seco
         assert out.returncode == 0, out.stderr[-3000:]
         runs.append(out.stdout.strip().splitlines()[-1])
         inodes.append({p.name: p.stat().st_ino for p in (directory / cache.TRACES).iterdir()})
-    assert runs[0] == "traced ['_metrics_one', '_solve_pool', 'breaks_for', 'rollout_steps', 'sample_metrics']"
+    assert runs[0] == "traced ['_metrics_one', '_solve_pool', 'planned_breaks', 'rollout_steps', 'sample_metrics']"
     assert runs[1] == "traced []"
     assert inodes[1] == inodes[0] and len(inodes[0]) >= 5  # loaded, not traced anew and replaced
     first, second = (np.load(tmp_path / f"{name}.npz") for name in ("first", "second"))
